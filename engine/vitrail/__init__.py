@@ -1,0 +1,39 @@
+"""vitrail: Voronoi stained-glass mosaics (Dobashi et al., "A Method for Creating Mosaic
+Images Using Voronoi Diagrams").
+
+The public API is small::
+
+    import vitrail
+    params = vitrail.Params(cell_size=16)
+    pattern = vitrail.optimize(image, params)          # sections 3-4
+    out = vitrail.render(pattern, image=image)         # section 5 (same dtype/layout)
+    out = vitrail.stained_glass(image, params)         # both at once
+
+This package never imports a host API (GIMP's ``gi`` or Blender's ``bpy``); hosts call it
+and it calls back only through the ``progress`` callback it is given.
+"""
+
+from ._mosaic import flat_image, optimize, refine, render, stained_glass
+from ._pattern import Pattern, SiteError
+from ._pixels import ImageError
+from ._progress import Cancelled
+from ._schema import SCHEMA, Choice, Param, ParamError, Params
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "SCHEMA",
+    "Cancelled",
+    "Choice",
+    "ImageError",
+    "Param",
+    "ParamError",
+    "Params",
+    "Pattern",
+    "SiteError",
+    "flat_image",
+    "optimize",
+    "refine",
+    "render",
+    "stained_glass",
+]

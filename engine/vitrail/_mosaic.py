@@ -1,0 +1,128 @@
+"""Public entry points: optimise a pattern, refine an edited one, render, or all at once."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _optimize
+from ._pattern import Pattern
+from ._pixels import ImageError, from_working, to_working
+from ._progress import ProgressCallback, Reporter
+from ._schema import Params
+from ._voronoi import CpuBackend
+
+__all__ = ["optimize", "refine", "render", "stained_glass", "flat_image"]
+
+
+def _params(params: Params | None, overrides: dict) -> Params:
+    p = Params() if params is None else params
+    if not isinstance(p, Params):
+        raise TypeError(f"params must be a vitrail.Params, not {type(p).__name__}")
+    return p.replace(**overrides) if overrides else p
+
+
+def _backend(params: Params):
+    # The GL backend (cone drawing) slots in here; see _voronoi.VoronoiBackend.
+    return CpuBackend()
+
+
+def optimize(
+    image: np.ndarray,
+    params: Params | None = None,
+    *,
+    density: np.ndarray | None = None,
+    progress: ProgressCallback | None = None,
+    **overrides,
+) -> Pattern:
+    """Generate the mosaic pattern of ``image`` (sections 3-4 of the paper).
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, C) array, C in 1..4, uint8/uint16/float32/float64
+        The reference image.  Fully transparent pixels do not pull cell colours.
+    params : Params, optional
+        Parameters; keyword ``overrides`` replace single values (``cell_size=12``).
+    density : (H, W) array, optional
+        Bright where cells should be smaller (section 4.1); see ``density_strength``.
+    progress : callable, optional
+        ``progress(stage, fraction)``; return False to cancel (raises :class:`Cancelled`).
+
+    Returns
+    -------
+    Pattern
+        Sites with stable IDs and cell colours.
+
+    Examples
+    --------
+    >>> import numpy as np, vitrail
+    >>> img = np.zeros((32, 32, 3), np.uint8); img[:, 16:] = 255
+    >>> pattern = vitrail.optimize(img, cell_size=8)
+    >>> len(pattern) > 4
+    True
+    """
+    p = _params(params, overrides)
+    color, alpha, _ = to_working(image)
+    return _optimize.generate(color, alpha, p, _backend(p), Reporter(progress), density=density)
+
+
+def refine(
+    image: np.ndarray,
+    pattern: Pattern,
+    params: Params | None = None,
+    *,
+    progress: ProgressCallback | None = None,
+    **overrides,
+) -> Pattern:
+    """Re-run the local step (4.3) from ``pattern``'s sites, e.g. after moving, adding or
+    deleting sites by hand (section 4.4).  Site IDs are kept."""
+    p = _params(params if params is not None else pattern.params, overrides)
+    color, alpha, _ = to_working(image)
+    if color.shape[:2] != tuple(pattern.shape):
+        raise ImageError(
+            f"the image is {color.shape[1]}x{color.shape[0]} but the site layout was made for "
+            f"{pattern.shape[1]}x{pattern.shape[0]}; use the image the sites belong to"
+        )
+    return _optimize.refine(color, alpha, pattern, p, _backend(p), Reporter(progress))
+
+
+def flat_image(pattern: Pattern) -> tuple[np.ndarray, np.ndarray | None]:
+    """The discrete Voronoi image of ``pattern``: float32 ``(H, W, C)`` colour and alpha."""
+    labels = CpuBackend().labels(pattern.xy, pattern.shape)
+    color = pattern.colors[labels]
+    alpha = None if pattern.alpha is None else pattern.alpha[labels]
+    return color, alpha
+
+
+def render(
+    pattern: Pattern,
+    params: Params | None = None,
+    *,
+    like: np.ndarray | None = None,
+    **overrides,
+) -> np.ndarray:
+    """Render the mosaic of ``pattern``.
+
+    Returns float32 ``(H, W, C[+1])`` in [0, 1], or, when ``like`` (the input image) is
+    given, an array in ``like``'s dtype and channel layout.
+    """
+    p = _params(params if params is not None else pattern.params, overrides)
+    color, alpha = flat_image(pattern)
+    if like is not None:
+        _, _, layout = to_working(like[:1, :1] if like.ndim >= 2 else like)
+        return from_working(color, alpha, layout)
+    del p
+    return color if alpha is None else np.concatenate([color, alpha[..., None]], axis=2)
+
+
+def stained_glass(
+    image: np.ndarray,
+    params: Params | None = None,
+    *,
+    density: np.ndarray | None = None,
+    progress: ProgressCallback | None = None,
+    **overrides,
+) -> np.ndarray:
+    """Optimise and render in one call; returns ``image``'s dtype and channel layout."""
+    p = _params(params, overrides)
+    pattern = optimize(image, p, density=density, progress=progress)
+    return render(pattern, p, like=image)

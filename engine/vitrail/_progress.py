@@ -1,0 +1,27 @@
+"""Progress reporting and cancellation: the one way the engine calls back into a host."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+__all__ = ["Cancelled", "ProgressCallback", "Reporter"]
+
+#: ``progress(stage, fraction)``; return ``False`` to cancel the run.
+ProgressCallback = Callable[[str, float], "bool | None"]
+
+
+class Cancelled(Exception):
+    """The progress callback asked the engine to stop; nothing was written."""
+
+
+class Reporter:
+    """Maps the fractions of consecutive stages onto one callback and checks for cancel."""
+
+    def __init__(self, callback: ProgressCallback | None) -> None:
+        self.callback = callback
+
+    def __call__(self, stage: str, fraction: float) -> None:
+        if self.callback is None:
+            return
+        if self.callback(stage, min(max(float(fraction), 0.0), 1.0)) is False:
+            raise Cancelled(f"cancelled during {stage}")

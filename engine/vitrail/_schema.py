@@ -1,0 +1,316 @@
+"""The one declaration of every vitrail parameter.
+
+Each parameter is declared once here (GEGL-style: name, label, help, default, hard range,
+slider range, unit, choices with stable nicks).  The frozen :class:`Params` value, its
+validation, the command-line options and the GIMP and Blender adapters are all generated
+from :data:`SCHEMA`, so nothing can drift between hosts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["Choice", "Param", "SCHEMA", "Params", "ParamError", "param"]
+
+
+class ParamError(ValueError):
+    """A parameter value is outside what the schema allows."""
+
+
+@dataclass(frozen=True)
+class Choice:
+    """One value of a choice parameter: ``nick`` is stable (files, scripts), ``label`` is shown."""
+
+    nick: str
+    label: str
+    help: str
+
+
+@dataclass(frozen=True)
+class Param:
+    """Declaration of one parameter.
+
+    ``minimum``/``maximum`` are the hard range (validation); ``soft_minimum``/``soft_maximum``
+    only bound sliders.  ``kind`` is one of ``int``, ``float``, ``bool``, ``choice``, ``color``.
+    ``group`` says which stage reads it: ``pattern`` (sections 3-4), ``effects`` (section 5),
+    ``animation`` (section 6) or ``run``.
+    """
+
+    name: str
+    kind: str
+    label: str
+    help: str
+    default: Any
+    minimum: float | None = None
+    maximum: float | None = None
+    soft_minimum: float | None = None
+    soft_maximum: float | None = None
+    unit: str = ""
+    choices: tuple[Choice, ...] = ()
+    group: str = "pattern"
+
+    @property
+    def nicks(self) -> tuple[str, ...]:
+        return tuple(c.nick for c in self.choices)
+
+    def validate(self, value: Any) -> Any:
+        """Return ``value`` converted to this parameter's type, or raise :class:`ParamError`."""
+        kind = self.kind
+        if kind == "bool":
+            if isinstance(value, bool):
+                return value
+            if isinstance(value, (int,)) and value in (0, 1):
+                return bool(value)
+            raise ParamError(f"{self.name}: {value!r} is not a boolean; use true or false")
+        if kind == "choice":
+            if value not in self.nicks:
+                raise ParamError(
+                    f"{self.name}: {value!r} is not one of {', '.join(self.nicks)}"
+                )
+            return value
+        if kind == "color":
+            return parse_color(value, self.name)
+        if kind in ("int", "float"):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                try:
+                    value = float(value) if kind == "float" else int(value)
+                except (TypeError, ValueError):
+                    raise ParamError(f"{self.name}: {value!r} is not a number") from None
+            if kind == "int":
+                if isinstance(value, float):
+                    if not value.is_integer():
+                        raise ParamError(f"{self.name}: {value!r} is not a whole number")
+                value = int(value)
+            else:
+                value = float(value)
+                if value != value or value in (float("inf"), float("-inf")):
+                    raise ParamError(f"{self.name}: {value!r} is not a finite number")
+            lo, hi = self.minimum, self.maximum
+            if (lo is not None and value < lo) or (hi is not None and value > hi):
+                raise ParamError(
+                    f"{self.name}: {value!r} is outside the allowed range "
+                    f"{_fmt(lo)} to {_fmt(hi)}{(' ' + self.unit) if self.unit else ''}"
+                )
+            return value
+        raise AssertionError(f"unknown parameter kind {kind!r}")
+
+
+def _fmt(x: float | None) -> str:
+    if x is None:
+        return "unbounded"
+    return f"{x:g}"
+
+
+_HEX = re.compile(r"^#?([0-9a-fA-F]{6})$")
+
+
+def parse_color(value: Any, name: str = "color") -> str:
+    """Normalise a colour to ``#rrggbb``; accepts ``#rrggbb``, ``rrggbb`` or an (r, g, b) in [0, 1]."""
+    if isinstance(value, str):
+        m = _HEX.match(value.strip())
+        if m:
+            return "#" + m.group(1).lower()
+    elif isinstance(value, (tuple, list)) and len(value) in (3, 4):
+        try:
+            rgb = [float(v) for v in value[:3]]
+        except (TypeError, ValueError):
+            rgb = None
+        if rgb is not None and all(0.0 <= v <= 1.0 for v in rgb):
+            return "#" + "".join(f"{round(v * 255):02x}" for v in rgb)
+    raise ParamError(f"{name}: {value!r} is not a colour; write it as #rrggbb, e.g. #1a1a1a")
+
+
+def color_to_rgb(value: str) -> tuple[float, float, float]:
+    """``#rrggbb`` to floats in [0, 1]."""
+    h = parse_color(value).lstrip("#")
+    return tuple(int(h[i : i + 2], 16) / 255.0 for i in (0, 2, 4))  # type: ignore[return-value]
+
+
+def param(name: str, kind: str, label: str, help: str, default: Any, **kw: Any) -> Param:
+    return Param(name, kind, label, help, default, **kw)
+
+
+SCHEMA: tuple[Param, ...] = (
+    # --- pattern generation (sections 3 and 4) -------------------------------------------
+    param(
+        "cell_size", "float", "Cell size",
+        "Expected distance between neighbouring sites of the initial hexagonal lattice "
+        "(section 4.1). Ignored when Cells is set.",
+        20.0, minimum=2.0, maximum=2000.0, soft_minimum=4.0, soft_maximum=200.0, unit="px",
+    ),
+    param(
+        "cells", "int", "Cells",
+        "Target number of cells; 0 derives it from Cell size.",
+        0, minimum=0, maximum=2_000_000, soft_minimum=0, soft_maximum=50_000,
+    ),
+    param(
+        "jitter", "float", "Jitter",
+        "Random displacement of each initial site from its lattice point, as a fraction of "
+        "the cell size (section 4.1).",
+        0.25, minimum=0.0, maximum=1.0, soft_minimum=0.0, soft_maximum=1.0,
+    ),
+    param(
+        "density_strength", "float", "Density strength",
+        "How much denser the cells get where the density map is bright: at full brightness "
+        "the cell spacing is divided by this factor (1 = no effect).",
+        2.0, minimum=1.0, maximum=8.0, soft_minimum=1.0, soft_maximum=4.0,
+    ),
+    param(
+        "color_rule", "choice", "Cell colour",
+        "How each cell's colour is chosen while optimising.",
+        "mean",
+        choices=(
+            Choice("mean", "Mean colour", "Each cell takes its mean colour (least squares)."),
+            Choice("paper", "Site colour (paper)",
+                   "Each cell takes the colour under its site, as in the paper."),
+        ),
+    ),
+    param(
+        "global_iterations", "int", "Global iterations",
+        "Most iterations of the global step that moves all sites at once (section 4.2); "
+        "0 skips it.",
+        40, minimum=0, maximum=1000, soft_minimum=0, soft_maximum=100,
+    ),
+    param(
+        "global_tolerance", "float", "Global tolerance",
+        "The global step stops when E_color falls by less than this fraction in an iteration.",
+        0.002, minimum=0.0, maximum=1.0, soft_minimum=0.0, soft_maximum=0.05,
+    ),
+    param(
+        "local_sweeps", "int", "Local sweeps",
+        "Most sweeps of the local step that moves one site at a time with the exact change "
+        "of E_color (section 4.3); 0 skips it.",
+        30, minimum=0, maximum=1000, soft_minimum=0, soft_maximum=100,
+    ),
+    param(
+        "local_tolerance", "float", "Local tolerance",
+        "The local step stops when E_color falls by less than this fraction in a sweep.",
+        0.0005, minimum=0.0, maximum=1.0, soft_minimum=0.0, soft_maximum=0.05,
+    ),
+    param(
+        "seed", "int", "Seed",
+        "Seed of every random choice (jitter, glass variation); same seed, same mosaic.",
+        0, minimum=0, maximum=2**31 - 1, soft_minimum=0, soft_maximum=9999, group="run",
+    ),
+    param(
+        "backend", "choice", "Backend",
+        "Where the discrete Voronoi image is computed.",
+        "cpu",
+        choices=(
+            Choice("cpu", "CPU", "numpy and scipy on the processor."),
+        ),
+        group="run",
+    ),
+    # --- effects (section 5) -------------------------------------------------------------
+    param(
+        "lead_width", "float", "Lead width",
+        "Base width W_base of the lead lines between cells (equation 2); 0 draws no lead.",
+        2.0, minimum=0.0, maximum=100.0, soft_minimum=0.0, soft_maximum=10.0, unit="px",
+        group="effects",
+    ),
+    param(
+        "lead_contrast", "float", "Lead contrast",
+        "W_color of equation 2: extra lead width per unit of colour difference D_color "
+        "between the two cells (D_color is the RGB distance in [0, 1] units, at most about 1.73).",
+        3.0, minimum=0.0, maximum=100.0, soft_minimum=0.0, soft_maximum=10.0, unit="px",
+        group="effects",
+    ),
+    param(
+        "lead_color", "color", "Lead colour", "Colour of the lead lines.", "#1c1c1c",
+        group="effects",
+    ),
+    param(
+        "border_lead", "bool", "Lead along the border",
+        "Also draw lead along the edges of the image.", True, group="effects",
+    ),
+    param(
+        "glass_variation", "float", "Glass variation",
+        "Amplitude of the random colour variation at each cell corner, Gouraud-shaded across "
+        "the cell (section 5.2); 0 gives flat cells.",
+        0.06, minimum=0.0, maximum=1.0, soft_minimum=0.0, soft_maximum=0.3, group="effects",
+    ),
+    param(
+        "output_scale", "float", "Output scale",
+        "Render the mosaic this many times larger than the input, without re-optimising.",
+        1.0, minimum=0.05, maximum=16.0, soft_minimum=0.25, soft_maximum=8.0, unit="x",
+        group="effects",
+    ),
+    param(
+        "palette_size", "int", "Palette size",
+        "Number of distinct glass colours in the cutting pattern's legend.",
+        16, minimum=1, maximum=256, soft_minimum=2, soft_maximum=64, group="effects",
+    ),
+)
+
+_BY_NAME = {p.name: p for p in SCHEMA}
+
+
+def _validate_all(self: Any) -> None:
+    for p in SCHEMA:
+        object.__setattr__(self, p.name, p.validate(getattr(self, p.name)))
+
+
+def _to_dict(self: Any) -> dict[str, Any]:
+    return {p.name: getattr(self, p.name) for p in SCHEMA}
+
+
+def _to_json(self: Any) -> str:
+    return json.dumps(self.to_dict(), sort_keys=True)
+
+
+def _replace(self: Any, **changes: Any) -> Any:
+    _check_names(changes)
+    return dataclasses.replace(self, **changes)
+
+
+def _check_names(values: Mapping[str, Any]) -> None:
+    unknown = sorted(set(values) - set(_BY_NAME))
+    if unknown:
+        raise ParamError(
+            f"unknown parameter(s) {', '.join(unknown)}; known: {', '.join(_BY_NAME)}"
+        )
+
+
+def _from_dict(cls: Any, values: Mapping[str, Any]) -> Any:
+    _check_names(values)
+    return cls(**values)
+
+
+def _from_json(cls: Any, text: str) -> Any:
+    try:
+        values = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ParamError(f"parameters are not valid JSON: {e}") from None
+    if not isinstance(values, dict):
+        raise ParamError("parameters JSON must be an object of name: value")
+    return cls.from_dict(values)
+
+
+Params = dataclasses.make_dataclass(
+    "Params",
+    [(p.name, Any, dataclasses.field(default=p.default)) for p in SCHEMA],
+    frozen=True,
+    namespace={
+        "__post_init__": _validate_all,
+        "__doc__": "Frozen, validated, JSON-serialisable value of every parameter in SCHEMA.",
+        "to_dict": _to_dict,
+        "to_json": _to_json,
+        "replace": _replace,
+        "from_dict": classmethod(_from_dict),
+        "from_json": classmethod(_from_json),
+    },
+)
+Params.__module__ = __name__
+
+
+def schema_param(name: str) -> Param:
+    """The declaration of parameter ``name``."""
+    try:
+        return _BY_NAME[name]
+    except KeyError:
+        raise ParamError(f"unknown parameter {name!r}") from None

@@ -1,0 +1,161 @@
+"""Discrete Voronoi images (section 3.1) behind a small backend interface.
+
+A discrete Voronoi image gives every pixel the index of its nearest site.  Sites sit at
+pixel centres, so squared distances are integers and ties are exact; the tie rule, which
+every backend follows, is: among equidistant sites the lowest index wins.  Sites are kept
+in ID order, so this is also the lowest ID.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import Delaunay
+
+__all__ = ["VoronoiBackend", "CpuBackend", "tie_key", "KEY_SHIFT"]
+
+# Distances and indices are combined into one int64 key, d^2 * 2^KEY_SHIFT + index,
+# so one integer comparison applies "nearest, then lowest index".
+KEY_SHIFT = 31
+
+
+def tie_key(d2: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """Combined ordering key of (squared distance, site index)."""
+    return (d2.astype(np.int64) << KEY_SHIFT) | index.astype(np.int64)
+
+
+class VoronoiBackend(Protocol):
+    """What the optimiser needs from a backend."""
+
+    name: str
+
+    def labels(self, xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        """``(H, W) int32`` index of the nearest site of ``xy`` ``(N, 2)`` (x, y) per pixel."""
+        ...
+
+
+class CpuBackend:
+    """Exact labels with scipy's Euclidean distance transform, then the tie rule applied."""
+
+    name = "cpu"
+
+    def labels(self, xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        h, w = shape
+        xy = np.asarray(xy, np.int64)
+        # Site pixel -> lowest index sitting on it (reverse order, so the lowest writes last).
+        owner = np.full((h, w), -1, np.int32)
+        owner[xy[::-1, 1], xy[::-1, 0]] = np.arange(len(xy) - 1, -1, -1, dtype=np.int32)
+        if len(xy) == 1:
+            return np.zeros((h, w), np.int32)
+        nearest = ndimage.distance_transform_edt(
+            owner < 0, return_distances=False, return_indices=True
+        )
+        labels = owner[nearest[0], nearest[1]]
+        del nearest
+        return apply_tie_rule(labels, xy)
+
+
+def _boundary(labels: np.ndarray) -> np.ndarray:
+    """Pixels with a different label among their 8 neighbours."""
+    b = np.zeros(labels.shape, bool)
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        a = labels[max(dy, 0) :, max(dx, 0) : labels.shape[1] + min(dx, 0)]
+        c = labels[: labels.shape[0] - dy, max(-dx, 0) : labels.shape[1] - max(dx, 0)]
+        diff = a != c
+        b[max(dy, 0) :, max(dx, 0) : labels.shape[1] + min(dx, 0)] |= diff
+        b[: labels.shape[0] - dy, max(-dx, 0) : labels.shape[1] - max(dx, 0)] |= diff
+    return b
+
+
+def site_neighbours(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Delaunay neighbours of every site, as CSR ``(indptr (N+1,), indices)``.
+
+    Two sites whose Voronoi cells share an edge are Delaunay neighbours.  Small or
+    degenerate sets make every site a neighbour of every other.  A duplicate site gets the
+    neighbours of the lowest index at its position (it owns no pixels itself).
+    """
+    xy = np.asarray(xy, np.int64)
+    n = len(xy)
+    _, first, inverse = np.unique(
+        xy[:, 0] + (xy[:, 1] << 32), return_index=True, return_inverse=True
+    )
+    inverse = inverse.ravel()
+    m = len(first)
+    tri = None
+    if m > 8:
+        try:
+            # QJ joggles the input: collinear and cocircular sets still triangulate.
+            tri = Delaunay(xy[first].astype(np.float64), qhull_options="QJ")
+        except Exception:  # qhull refuses some inputs; fall back to "everyone"
+            if n > 4000:
+                raise
+    if tri is None:
+        return np.arange(0, n * n + 1, n), np.tile(np.arange(n), n)
+    u_ptr, u_idx = tri.vertex_neighbor_vertices
+    deg = np.diff(u_ptr)[inverse]
+    indptr = np.concatenate([[0], np.cumsum(deg)])
+    starts = np.repeat(u_ptr[:-1][inverse], deg)
+    within = np.arange(indptr[-1]) - np.repeat(indptr[:-1], deg)
+    return indptr, first[u_idx[starts + within]]
+
+
+def _expand(indptr: np.ndarray, indices: np.ndarray, rows: np.ndarray):
+    """For each entry of ``rows``, its CSR neighbours: (position in rows, neighbour)."""
+    deg = indptr[rows + 1] - indptr[rows]
+    owner = np.repeat(np.arange(len(rows)), deg)
+    within = np.arange(len(owner)) - np.repeat(np.cumsum(deg) - deg, deg)
+    return owner, indices[indptr[rows][owner] + within]
+
+
+def _min_over(ys, xs, start, owner, cand, xy):
+    """Per pixel, the minimum tie key over ``start`` and the candidates ``cand[owner == i]``."""
+    best = tie_key((xy[start, 0] - xs) ** 2 + (xy[start, 1] - ys) ** 2, start)
+    key = tie_key((xy[cand, 0] - xs[owner]) ** 2 + (xy[cand, 1] - ys[owner]) ** 2, cand)
+    # owner is sorted and every pixel has candidates, so groups are contiguous runs.
+    group_start = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
+    best = np.minimum(best, np.minimum.reduceat(key, group_start))
+    label = (best & ((1 << KEY_SHIFT) - 1)).astype(np.int32)
+    d2 = best >> KEY_SHIFT
+    tied = np.zeros(len(ys), bool)
+    tied[owner[((key >> KEY_SHIFT) == d2[owner]) & (cand != label[owner])]] = True
+    return label, tied
+
+
+def apply_tie_rule(labels: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Make boundary pixels follow the tie rule (nearest, then lowest index), in place.
+
+    The distance transform picks *some* nearest site.  A pixel whose eight neighbours all
+    share its label has a unique nearest site, so only boundary pixels are checked: first
+    against the Delaunay neighbours of their site (a site tied with it at that pixel is
+    one, unless four or more sites are cocircular), then, where a tie shows up, against
+    the neighbours' neighbours too.
+    """
+    ys, xs = np.nonzero(_boundary(labels))
+    if len(ys) == 0:
+        return labels
+    xy = np.asarray(xy, np.int64)
+    indptr, indices = site_neighbours(xy)
+    ys = ys.astype(np.int64)
+    xs = xs.astype(np.int64)
+    own = labels[ys, xs]
+    owner, cand = _expand(indptr, indices, own)
+    best, tied = _min_over(ys, xs, own, owner, cand, xy)
+    if tied.any():
+        t = np.nonzero(tied)[0]
+        o1, c1 = _expand(indptr, indices, best[t])
+        o2, c2 = _expand(indptr, indices, c1)
+        best[t], _ = _min_over(ys[t], xs[t], best[t], o1[o2], c2, xy)
+    labels[ys, xs] = best
+    return labels
+
+
+def brute_force_labels(xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Reference labels by comparing every pixel with every site (tests, tiny images)."""
+    h, w = shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    xy = np.asarray(xy, np.int64)
+    d2 = (xx[..., None] - xy[:, 0]) ** 2 + (yy[..., None] - xy[:, 1]) ** 2
+    key = tie_key(d2, np.arange(len(xy))[None, None, :])
+    return np.argmin(key, axis=2).astype(np.int32)
