@@ -31,8 +31,14 @@ class VoronoiBackend(Protocol):
 
     name: str
 
-    def labels(self, xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-        """``(H, W) int32`` index of the nearest site of ``xy`` ``(N, 2)`` (x, y) per pixel."""
+    def labels(
+        self, xy: np.ndarray, shape: tuple[int, int], exact_ties: bool = True
+    ) -> np.ndarray:
+        """``(H, W) int32`` index of the nearest site of ``xy`` ``(N, 2)`` (x, y) per pixel.
+
+        With ``exact_ties`` False, ties may go to any of the nearest sites (faster; the
+        global step, being approximate anyway, uses that).
+        """
         ...
 
 
@@ -41,7 +47,9 @@ class CpuBackend:
 
     name = "cpu"
 
-    def labels(self, xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    def labels(
+        self, xy: np.ndarray, shape: tuple[int, int], exact_ties: bool = True
+    ) -> np.ndarray:
         h, w = shape
         xy = np.asarray(xy, np.int64)
         # Site pixel -> lowest index sitting on it (reverse order, so the lowest writes last).
@@ -54,7 +62,7 @@ class CpuBackend:
         )
         labels = owner[nearest[0], nearest[1]]
         del nearest
-        return apply_tie_rule(labels, xy)
+        return apply_tie_rule(labels, xy) if exact_ties else labels
 
 
 def _boundary(labels: np.ndarray) -> np.ndarray:
