@@ -34,6 +34,22 @@ class Reference:
         q = (wc * flat).sum(axis=1, dtype=np.float32)
         return cls(flat, weight, wc, q, (h, w))
 
+    def halved(self, times: int) -> Reference:
+        """This image shrunk by 2**times (alpha-weighted block means), for coarse levels."""
+        f = 1 << times
+        h, w = self.shape
+        c = self.channels
+        hh, ww = -(-h // f), -(-w // f)
+        color = np.pad(self.color.reshape(h, w, c), ((0, hh * f - h), (0, ww * f - w), (0, 0)), mode="edge")
+        weight = np.pad(self.w.reshape(h, w), ((0, hh * f - h), (0, ww * f - w)), mode="edge")
+        wsum = weight.reshape(hh, f, ww, f).sum(axis=(1, 3))
+        csum = (color * weight[..., None]).reshape(hh, f, ww, f, c).sum(axis=(1, 3))
+        plain = color.reshape(hh, f, ww, f, c).mean(axis=(1, 3))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = np.where(wsum[..., None] > 0, csum / wsum[..., None], plain)
+        alpha = None if np.all(self.w == 1) else (wsum / (f * f)).astype(np.float32)
+        return Reference.from_image(mean.astype(np.float32), alpha)
+
     @property
     def channels(self) -> int:
         return self.color.shape[1]

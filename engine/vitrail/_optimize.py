@@ -28,18 +28,16 @@ from ._energy import CellStats, Reference, cell_energy, mean_colors
 from ._lattice import hex_lattice_sites
 from ._pattern import Pattern
 from ._progress import Reporter
-from ._voronoi import _boundary, site_neighbours, tie_key
+from ._voronoi import KEY_SHIFT, _boundary, site_neighbours, tie_key
 
 __all__ = ["generate", "refine", "State", "global_step", "local_step"]
 
 # The 8 moves (dx, dy), counter-clockwise from +x.
 MOVES = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)], np.int64)
-# Window margin around a cell's bounding box in the local step: 2 px of ring outside the
-# cell, 2 px of candidate window around the ring, 1 px for neighbours moving in a sweep.
-MARGIN = 5
-# Chessboard distance within each window only (no steps between stacked windows).
-_SLICE_CHESSBOARD = np.zeros((3, 3, 3), bool)
-_SLICE_CHESSBOARD[1] = True
+# Window margin around a cell's bounding box in the local step: pixels up to ~1.5 px
+# outside the cell can join it, and its neighbours are looked for 2 px around it.  A cell
+# that outgrows its window (candidates on the window's edge) is retried with a larger one.
+MARGIN = 4
 
 
 @dataclass
@@ -175,9 +173,9 @@ def global_step(
 def _batches(xy: np.ndarray, active: np.ndarray, rng: np.random.Generator) -> list[np.ndarray]:
     """Groups of active sites that are not within two Delaunay edges of each other.
 
-    Jones-Plassmann: each round takes the sites whose random priority is lowest among
-    their remaining neighbours in the squared Delaunay graph.  Within a group, sites are in
-    priority order (the first one wins if the overlap check finds a clash).
+    Greedy colouring of the squared Delaunay graph, visiting sites in a seeded random
+    order; each colour is one group, in visiting order (which is also the order in which
+    the overlap check takes them).
     """
     n = len(xy)
     idx = np.nonzero(active)[0]
@@ -187,23 +185,25 @@ def _batches(xy: np.ndarray, active: np.ndarray, rng: np.random.Generator) -> li
     a = sparse.csr_matrix((np.ones(len(indices), np.int8), indices, indptr), shape=(n, n))
     a = ((a + a.T) > 0).astype(np.int8)
     a2 = ((a @ a + a) > 0).tocsr()[idx][:, idx].tocsr()
-    a2.setdiag(False)
-    a2.eliminate_zeros()
     m = len(idx)
-    prio = rng.permutation(m).astype(np.float64)
-    remaining = np.ones(m, bool)
-    rows_nonempty = np.diff(a2.indptr) > 0
-    starts = a2.indptr[:-1][rows_nonempty]
+    order = rng.permutation(m)
+    color = np.full(m, -1, np.int64)
+    ptr, nbrs = a2.indptr, a2.indices
+    for v in order.tolist():
+        used = color[nbrs[ptr[v] : ptr[v + 1]]]
+        used = used[used >= 0]
+        if len(used) == 0:
+            color[v] = 0
+            continue
+        free = np.ones(len(used) + 1, bool)
+        free[used[used <= len(used)]] = False
+        color[v] = int(np.argmax(free))
+    rank = np.empty(m, np.int64)
+    rank[order] = np.arange(m)
     groups = []
-    while remaining.any():
-        p = np.where(remaining, prio, np.inf)
-        neigh_min = np.full(m, np.inf)
-        if len(a2.indices):
-            neigh_min[rows_nonempty] = np.minimum.reduceat(p[a2.indices], starts)
-        sel = remaining & (prio < neigh_min)
-        chosen = np.nonzero(sel)[0]
-        groups.append(idx[chosen[np.argsort(prio[chosen])]])
-        remaining &= ~sel
+    for c in range(int(color.max()) + 1):
+        members = np.nonzero(color == c)[0]
+        groups.append(idx[members[np.argsort(rank[members])]])
     return groups
 
 
@@ -220,6 +220,10 @@ class _LocalStep:
         self.energy = state.energy
         self.moves = 0
         self.evaluations = 0
+        self.conflicts = 0
+        self.scratch = np.full(self.n, np.iinfo(np.int64).max, np.int64)
+        self.grown = 0
+        self.ring_px = self.win_px = self.inner_px = self.leav = 0
 
     def boxes(self) -> np.ndarray:
         """(N, 4) y0, y1, x0, x1 of each cell's bounding box."""
@@ -238,7 +242,7 @@ class _LocalStep:
             return sites
         extent = np.maximum(boxes[sites, 1] - boxes[sites, 0], boxes[sites, 3] - boxes[sites, 2])
         # Pad windows to a common size per size class, so big cells do not inflate small ones.
-        size_class = np.ceil(np.log2(extent + 2 * MARGIN) * 2).astype(np.int64)
+        size_class = np.ceil(np.log2(extent + 2 * MARGIN)).astype(np.int64)
         retry = []
         for cls in np.unique(size_class):
             part = sites[size_class == cls]
@@ -265,25 +269,44 @@ class _LocalStep:
         inner = lw == sites[:, None, None]
         other = (lw >= 0) & ~inner
         sx, sy = xy[sites, 0], xy[sites, 1]
+        # The cell's neighbours: labels within 2 px of it (its Voronoi neighbours own
+        # pixels next to it).  The nearest other site of any pixel of the cell is one.
+        touch = ndimage.maximum_filter(inner, (1, 5, 5), mode="constant") & other
+        tk, tr, tc = np.nonzero(touch)
+        pairs = np.unique(tk.astype(np.int64) * n + lw[tk, tr, tc])
+        nbr_site, nbr = pairs // n, pairs % n
+        # Pixels of the cell: exact nearest other site from the neighbour table.  A move
+        # (|d| <= sqrt 2) changes |p - s| by at most sqrt 2, so only pixels with
+        # |p - u| < |p - s| + sqrt 2 can leave.
+        ki, ri, ci = np.nonzero(inner)
+        pyi, pxi = yw[ki, ri], xw[ki, ci]
+        best = np.full(len(ki), np.iinfo(np.int64).max)
+        if len(pairs):
+            counts = np.bincount(nbr_site, minlength=nb)
+            table = np.full((nb, int(counts.max())), -1, np.int64)
+            table[nbr_site, np.arange(len(pairs)) - np.repeat(np.cumsum(counts) - counts, counts)] = nbr
+            for j in range(table.shape[1]):
+                cand = table[ki, j]
+                ok = cand >= 0
+                cc = np.where(ok, cand, 0)
+                key = tie_key((xy[cc, 0] - pxi) ** 2 + (xy[cc, 1] - pyi) ** 2, cc)
+                best = np.where(ok & (key < best), key, best)
+        d_other = np.sqrt((best >> KEY_SHIFT).astype(np.float64))
+        d_own = np.sqrt(((pxi - sx[ki]) ** 2 + (pyi - sy[ki]) ** 2).astype(np.float64))
+        leave = (d_other < d_own + 1.4143) & (best != np.iinfo(np.int64).max)
+        # Pixels of other cells: they can only join s if |p - s| - sqrt 2 < |p - t|.
+        # (Distances only prefilter candidates, with 0.08 px to spare: float32 will do.)
         gy = (yw - sy[:, None])[:, :, None]
         gx = (xw - sx[:, None])[:, None, :]
-        ds = np.sqrt(gy * gy + gx * gx)  # distance of each window pixel to its site
-        # A move d (|d| <= sqrt 2) changes |p - s| by at most sqrt 2, so a pixel owned by t
-        # can only join s if |p - s| - sqrt 2 < |p - t|.
+        ds = np.sqrt((gy * gy + gx * gx).astype(np.float32))
         lc = np.where(other, lw, 0)
-        dl = np.sqrt((yw[:, :, None] - xy[lc, 1]) ** 2 + (xw[:, None, :] - xy[lc, 0]) ** 2)
+        dl = np.sqrt(
+            ((yw[:, :, None] - xy[lc, 1]) ** 2 + (xw[:, None, :] - xy[lc, 0]) ** 2).astype(
+                np.float32
+            )
+        )
         joinable = other & (ds < dl + 1.5)
-        del dl, lc
-        # A pixel of s at distance delta from the cell's boundary is at least delta from
-        # every bisector of s, so |p - u|^2 - |p - s|^2 >= 2 |s - u| delta, and it can only
-        # leave when that is below |p - s'|^2 - |p - s|^2 <= 2 sqrt2 |p - s| + 2.  delta is
-        # bounded below by the chessboard distance to the nearest other pixel, minus 1,
-        # and |s - u| by twice the same bound at the site (and by 1).
-        b = ndimage.distance_transform_cdt(inner | (lw < 0), metric=_SLICE_CHESSBOARD)
-        b_site = b[np.arange(nb), sy - y0, sx - x0].astype(np.float64)
-        spacing = np.maximum(2.0 * (b_site - 1.0), 1.0)[:, None, None]
-        leavable = inner & ((b - 1.0) * spacing < 2.0 * (np.sqrt(2.0) * ds + 1.0))
-        del b, ds
+        del dl, lc, ds
         # Candidates on a window edge that is not the image border: the window is too small.
         cand = joinable | inner
         at_edge = (
@@ -293,37 +316,22 @@ class _LocalStep:
             | (cand[:, :, -1].any(axis=1) & (x0 + wb < w))
         )
         del cand
-        ring = joinable | leavable
-        k, r, c = np.nonzero(ring)
-        lab = lw[k, r, c]
-        is_in = lab == sites[k]
-        py = yw[k, r]
-        px = xw[k, c]
-        # Nearest other site: outside the cell, the pixel's owner; inside, the best of the
-        # labels that touch the cell (its Voronoi neighbours own pixels next to it).
-        o = lab.astype(np.int64)
-        key_o = tie_key((xy[o, 0] - px) ** 2 + (xy[o, 1] - py) ** 2, o)
-        touch = ndimage.maximum_filter(inner, (1, 5, 5), mode="constant") & other
-        tk, tr, tc = np.nonzero(touch)
-        pairs = np.unique(tk.astype(np.int64) * n + lw[tk, tr, tc])
-        nbr_site, nbr = pairs // n, pairs % n
-        ii = np.nonzero(is_in)[0]
-        if len(ii) and len(pairs):
-            counts = np.bincount(nbr_site, minlength=nb)
-            kmax = int(counts.max())
-            table = np.full((nb, kmax), -1, np.int64)
-            col = np.arange(len(pairs)) - np.repeat(np.cumsum(counts) - counts, counts)
-            table[nbr_site, col] = nbr
-            best = np.full(len(ii), np.iinfo(np.int64).max)
-            kin = k[ii]
-            for j in range(kmax):
-                cand = table[kin, j]
-                ok = cand >= 0
-                cc = np.where(ok, cand, 0)
-                key = tie_key((xy[cc, 0] - px[ii]) ** 2 + (xy[cc, 1] - py[ii]) ** 2, cc)
-                best = np.where(ok & (key < best), key, best)
-            key_o[ii] = best
-            o[ii] = np.where(best == np.iinfo(np.int64).max, sites[kin], best & ((1 << 31) - 1))
+        kj, rj, cj = np.nonzero(joinable)
+        self.ring_px += int(leave.sum()) + len(kj)
+        self.win_px += lw.size
+        k = np.r_[ki[leave], kj]
+        py = np.r_[pyi[leave], yw[kj, rj]]
+        px = np.r_[pxi[leave], xw[kj, cj]]
+        lab = np.r_[sites[ki[leave]], lw[kj, rj, cj]].astype(np.int64)
+        is_in = np.r_[np.ones(int(leave.sum()), bool), np.zeros(len(kj), bool)]
+        # Nearest other site: inside the cell from the table, outside the pixel's owner.
+        o = lab.copy()
+        key_o = np.empty(len(k), np.int64)
+        nl = int(leave.sum())
+        key_o[:nl] = best[leave]
+        o[:nl] = best[leave] & ((1 << KEY_SHIFT) - 1)
+        oj = o[nl:]
+        key_o[nl:] = tie_key((xy[oj, 0] - px[nl:]) ** 2 + (xy[oj, 1] - py[nl:]) ** 2, oj)
         # The 8 moves of each site.
         tx = xy[sites, 0][:, None] + MOVES[None, :, 0]
         ty = xy[sites, 1][:, None] + MOVES[None, :, 1]
@@ -370,23 +378,29 @@ class _LocalStep:
         gain = dE[np.arange(nb), best_j]
         take = gain < -1e-12 * max(self.energy, 1e-12)
 
-        # Overlap check: every cell read or written for a site (its own, the owners of its
-        # candidate pixels, its neighbours) must belong to that site alone in this group.
-        claims = np.unique(
-            np.r_[sites, lab, nbr].astype(np.int64) * nb
-            + np.r_[np.arange(nb), k, nbr_site]
-        )
-        cl_label, cl_site = claims // nb, claims % nb
-        first = np.r_[True, cl_label[1:] != cl_label[:-1]]
-        winner = np.repeat(cl_site[first], np.diff(np.r_[np.nonzero(first)[0], len(cl_label)]))
-        lost = np.zeros(nb, bool)
-        lost[cl_site[winner != cl_site]] = True
-        # A window too small for the cell (it grew, or is long and thin): retry, larger.
-        lost |= at_edge
+        # Window too small for the cell (it grew, or is long and thin): retry, larger.
         boxes[sites[at_edge]] += np.array([-MARGIN, MARGIN, -MARGIN, MARGIN])
         np.clip(boxes[:, 0:2], 0, h, out=boxes[:, 0:2])
         np.clip(boxes[:, 2:4], 0, w, out=boxes[:, 2:4])
-        apply = take & ~lost
+        # Overlap check, as if the sites were taken one by one in priority order: a site's
+        # evaluation stands unless a cell it read (its own, the owners of its candidate
+        # pixels, its neighbours) is changed by an earlier site's move in this group.
+        claim_cell = np.r_[sites, lab, nbr].astype(np.int64)
+        claim_site = np.r_[np.arange(nb), k, nbr_site]
+        movers = take & ~at_edge
+        chosen = movers[k[pi]] & (jj == best_j[k[pi]])
+        cp = pi[chosen]
+        mod_cell = np.r_[sites[movers], o[cp]]
+        mod_site = np.r_[np.nonzero(movers)[0], k[cp]]
+        first_mod = self.scratch
+        np.minimum.at(first_mod, mod_cell, mod_site)
+        stale = np.zeros(nb, bool)
+        stale[claim_site[first_mod[claim_cell] < claim_site]] = True
+        first_mod[mod_cell] = np.iinfo(np.int64).max
+        self.conflicts += int(stale.sum())
+        self.grown += int(at_edge.sum())
+        lost = stale | at_edge
+        apply = movers & ~stale
         if apply.any():
             chosen = apply[k[pi]] & (jj == best_j[k[pi]])
             cp = pi[chosen]
@@ -414,7 +428,8 @@ class _LocalStep:
                     W[changed], S[changed], fallback=ref.site_colors(xy[changed])
                 )
             self.moves += len(moved)
-            next_active[cl_label[np.isin(cl_site, np.nonzero(apply)[0])]] = True
+            # Cells that changed may now have a better move; so may the mover's neighbours.
+            next_active[mod_cell[apply[mod_site]]] = True
         return sites[lost]
 
 
@@ -439,7 +454,11 @@ def local_step(
         while pending:
             retry = step.run_group(pending.pop(0), boxes, next_active)
             if len(retry):
-                pending.append(retry)
+                # Retried sites join the next group; its overlap check keeps that exact.
+                if pending:
+                    pending[0] = np.r_[pending[0], retry]
+                else:
+                    pending.append(retry)
         done = sweep + 1
         active = next_active
         if not active.any() or start <= 0 or (start - step.energy) / start < tolerance:
@@ -470,31 +489,97 @@ def _finish(state: State, ids: np.ndarray, params, history: dict, alpha) -> Patt
     )
 
 
-def generate(color, alpha, params, backend, report: Reporter, *, density=None) -> Pattern:
-    """Initial lattice (4.1), global step (4.2), local step (4.3)."""
+def coarse_levels(shape: tuple[int, int], n_sites: int) -> int:
+    """How many times the image can be halved keeping cells of at least ~6 px spacing."""
+    h, w = shape
+    spacing = np.sqrt(h * w / max(n_sites, 1))
+    levels = 0
+    while levels < 3 and spacing / 2 ** (levels + 1) >= 6 and min(h, w) >> (levels + 1) >= 32:
+        levels += 1
+    return levels
+
+
+def _unique_sites(xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Clip sites into the image and move any that share a pixel to the nearest free one."""
+    h, w = shape
+    xy = xy.copy()
+    np.clip(xy[:, 0], 0, w - 1, out=xy[:, 0])
+    np.clip(xy[:, 1], 0, h - 1, out=xy[:, 1])
+    key = xy[:, 1] * w + xy[:, 0]
+    _, first = np.unique(key, return_index=True)
+    if len(first) == len(xy):
+        return xy
+    taken = set(key[first].tolist())
+    dup = np.setdiff1d(np.arange(len(xy)), first)
+    for i in dup:
+        x, y = int(xy[i, 0]), int(xy[i, 1])
+        for radius in range(1, max(h, w)):
+            ring = [
+                (x + dx, y + dy)
+                for dy in range(-radius, radius + 1)
+                for dx in range(-radius, radius + 1)
+                if max(abs(dx), abs(dy)) == radius
+            ]
+            free = [(a, b) for a, b in ring if 0 <= a < w and 0 <= b < h and b * w + a not in taken]
+            if free:
+                xy[i] = free[0]
+                taken.add(free[0][1] * w + free[0][0])
+                break
+    return xy
+
+
+def generate(
+    color, alpha, params, backend, report: Reporter, *, density=None, stages: bool = False
+) -> Pattern:
+    """Initial lattice (4.1), global step (4.2), local step (4.3).
+
+    With ``multiscale`` the global and local steps first run on the image halved one or
+    more times (sites at halved positions), then the local step refines each finer level
+    up to full size; without it, the paper's single-scale method runs.  ``stages`` also
+    records E_color at full size right after the global step (costs one more labelling).
+    """
     ref = Reference.from_image(color, alpha)
     shape = ref.shape
+    rule = params.color_rule
     report("initial sites", 0.0)
     t0 = time.perf_counter()
     xy = hex_lattice_sites(
         shape, interval=params.cell_size, cells=params.cells, jitter=params.jitter,
         seed=params.seed, density=density, density_strength=params.density_strength,
     )
-    state = State(ref, xy, backend.labels(xy, shape), params.color_rule)
+    state = State(ref, xy, backend.labels(xy, shape), rule)
     history = {"initial": state.energy, "cells": len(xy), "time_initial": time.perf_counter() - t0}
+    levels = coarse_levels(shape, len(xy)) if params.multiscale else 0
+    history["levels"] = levels
     t0 = time.perf_counter()
+    if levels:
+        coarse = ref.halved(levels)
+        cxy = _unique_sites(xy >> levels, coarse.shape)
+        state = State(coarse, cxy, backend.labels(cxy, coarse.shape), rule)
     state, iters = global_step(
         state, backend, params.global_iterations, params.global_tolerance, report
     )
-    history.update(global_=state.energy, global_iterations=iters,
-                   time_global=time.perf_counter() - t0)
-    history["global"] = history.pop("global_")
+    history["global_iterations"] = iters
+    history["time_global"] = time.perf_counter() - t0
+    if levels and stages:
+        gxy = _unique_sites(state.xy << levels, shape)
+        history["global"] = State(ref, gxy, backend.labels(gxy, shape, exact_ties=False), rule).energy
     t0 = time.perf_counter()
-    state, record = local_step(
-        state, params.local_sweeps, params.local_tolerance, params.seed, report
-    )
+    sweeps = moves = 0
+    for level in range(levels, -1, -1):
+        if level < levels:  # up one level: double the positions
+            lref = ref if level == 0 else ref.halved(level)
+            lxy = _unique_sites(state.xy << 1, lref.shape)
+            state = State(lref, lxy, backend.labels(lxy, lref.shape), rule)
+        if level == levels == 0:
+            history["global"] = state.energy
+        state, record = local_step(
+            state, params.local_sweeps, params.local_tolerance, params.seed, report
+        )
+        sweeps += record["sweeps"]
+        moves += record["moves"]
     history.update(local=state.energy, time_local=time.perf_counter() - t0,
-                   local_sweeps=record["sweeps"], local_moves=record["moves"],
+                   local_sweeps=sweeps, local_moves=moves,
                    predicted=record["predicted_energy"])
     ids = np.arange(len(state.xy), dtype=np.int64)
     return _finish(state, ids, params, history, alpha)

@@ -193,6 +193,12 @@ SCHEMA: tuple[Param, ...] = (
         0.0005, minimum=0.0, maximum=1.0, soft_minimum=0.0, soft_maximum=0.05,
     ),
     param(
+        "multiscale", "bool", "Coarse to fine",
+        "Optimise on halved copies of the image first, then refine at full size: several "
+        "times faster for the same kind of result. Off runs the paper's single-scale method.",
+        True,
+    ),
+    param(
         "seed", "int", "Seed",
         "Seed of every random choice (jitter, glass variation); same seed, same mosaic.",
         0, minimum=0, maximum=2**31 - 1, soft_minimum=0, soft_maximum=9999, group="run",
