@@ -103,9 +103,7 @@ class Diagram:
         # The padding repeats the last vertex, so only the closing edge needs care.
         last = self.counts - 1
         rows = np.arange(len(v))
-        cross[rows, last] = (
-            v[rows, last, 0] * v[rows, 0, 1] - v[rows, last, 1] * v[rows, 0, 0]
-        )
+        cross[rows, last] = v[rows, last, 0] * v[rows, 0, 1] - v[rows, last, 1] * v[rows, 0, 0]
         return 0.5 * np.where(valid, cross, 0.0).sum(axis=1)
 
     def neighbours(self) -> tuple[np.ndarray, np.ndarray]:
@@ -173,9 +171,7 @@ def voronoi_diagram(sites: np.ndarray, shape: tuple[int, int]) -> Diagram:
         length = np.hypot(d[:, 0], d[:, 1])
         normal = d / length[:, None]
         offset = (normal * (sites[j] + sites[rows]) * 0.5).sum(axis=1)
-        vertices, across, counts = clip_convex(
-            vertices, across, counts, rows, normal, offset, j
-        )
+        vertices, across, counts = clip_convex(vertices, across, counts, rows, normal, offset, j)
     vertices, across, counts = _merge_close(vertices, across, counts)
     edges, edge_points = _shared_edges(vertices, across, counts)
     return Diagram((h, w), sites, vertices, counts, across, edges, edge_points)

@@ -29,26 +29,12 @@ class Reference:
     def from_image(cls, color: np.ndarray, alpha: np.ndarray | None) -> Reference:
         h, w, c = color.shape
         flat = color.reshape(-1, c)
-        weight = np.ones(h * w, np.float32) if alpha is None else alpha.reshape(-1).astype(np.float32)
+        weight = (
+            np.ones(h * w, np.float32) if alpha is None else alpha.reshape(-1).astype(np.float32)
+        )
         wc = flat * weight[:, None]
         q = (wc * flat).sum(axis=1, dtype=np.float32)
         return cls(flat, weight, wc, q, (h, w))
-
-    def halved(self, times: int) -> Reference:
-        """This image shrunk by 2**times (alpha-weighted block means), for coarse levels."""
-        f = 1 << times
-        h, w = self.shape
-        c = self.channels
-        hh, ww = -(-h // f), -(-w // f)
-        color = np.pad(self.color.reshape(h, w, c), ((0, hh * f - h), (0, ww * f - w), (0, 0)), mode="edge")
-        weight = np.pad(self.w.reshape(h, w), ((0, hh * f - h), (0, ww * f - w)), mode="edge")
-        wsum = weight.reshape(hh, f, ww, f).sum(axis=(1, 3))
-        csum = (color * weight[..., None]).reshape(hh, f, ww, f, c).sum(axis=(1, 3))
-        plain = color.reshape(hh, f, ww, f, c).mean(axis=(1, 3))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            mean = np.where(wsum[..., None] > 0, csum / wsum[..., None], plain)
-        alpha = None if np.all(self.w == 1) else (wsum / (f * f)).astype(np.float32)
-        return Reference.from_image(mean.astype(np.float32), alpha)
 
     @property
     def channels(self) -> int:

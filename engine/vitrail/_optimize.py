@@ -223,7 +223,6 @@ class _LocalStep:
         self.conflicts = 0
         self.scratch = np.full(self.n, np.iinfo(np.int64).max, np.int64)
         self.grown = 0
-        self.ring_px = self.win_px = self.inner_px = self.leav = 0
 
     def boxes(self) -> np.ndarray:
         """(N, 4) y0, y1, x0, x1 of each cell's bounding box."""
@@ -236,7 +235,9 @@ class _LocalStep:
                 out[i] = (sl[0].start, sl[0].stop, sl[1].start, sl[1].stop)
         return out
 
-    def run_group(self, sites: np.ndarray, boxes: np.ndarray, next_active: np.ndarray) -> np.ndarray:
+    def run_group(
+        self, sites: np.ndarray, boxes: np.ndarray, next_active: np.ndarray
+    ) -> np.ndarray:
         """Evaluate and apply the best move of each site; returns the sites to retry."""
         if len(sites) == 0:
             return sites
@@ -254,7 +255,9 @@ class _LocalStep:
         h, w, n = self.h, self.w, self.n
         labels, xy = st.labels, st.xy
         nb = len(sites)
+        big = np.iinfo(np.int64).max
         self.evaluations += nb
+        # One window per site: its cell's bounding box plus a margin, padded to a common size.
         y0 = np.maximum(boxes[sites, 0] - MARGIN, 0)
         x0 = np.maximum(boxes[sites, 2] - MARGIN, 0)
         hb = int((np.minimum(boxes[sites, 1] + MARGIN, h) - y0).max())
@@ -263,50 +266,22 @@ class _LocalStep:
         x0 = np.clip(x0, 0, max(w - wb, 0))
         yw = y0[:, None] + np.arange(hb)
         xw = x0[:, None] + np.arange(wb)
-        inside = (yw < h)[:, :, None] & (xw < w)[:, None, :]
         lw = labels[np.minimum(yw, h - 1)[:, :, None], np.minimum(xw, w - 1)[:, None, :]]
-        lw[~inside] = -1
+        lw[~((yw < h)[:, :, None] & (xw < w)[:, None, :])] = -1
         inner = lw == sites[:, None, None]
         other = (lw >= 0) & ~inner
         sx, sy = xy[sites, 0], xy[sites, 1]
-        # The cell's neighbours: labels within 2 px of it (its Voronoi neighbours own
-        # pixels next to it).  The nearest other site of any pixel of the cell is one.
-        touch = ndimage.maximum_filter(inner, (1, 5, 5), mode="constant") & other
-        tk, tr, tc = np.nonzero(touch)
-        pairs = np.unique(tk.astype(np.int64) * n + lw[tk, tr, tc])
-        nbr_site, nbr = pairs // n, pairs % n
-        # Pixels of the cell: exact nearest other site from the neighbour table.  A move
-        # (|d| <= sqrt 2) changes |p - s| by at most sqrt 2, so only pixels with
-        # |p - u| < |p - s| + sqrt 2 can leave.
-        ki, ri, ci = np.nonzero(inner)
-        pyi, pxi = yw[ki, ri], xw[ki, ci]
-        best = np.full(len(ki), np.iinfo(np.int64).max)
-        if len(pairs):
-            counts = np.bincount(nbr_site, minlength=nb)
-            table = np.full((nb, int(counts.max())), -1, np.int64)
-            table[nbr_site, np.arange(len(pairs)) - np.repeat(np.cumsum(counts) - counts, counts)] = nbr
-            for j in range(table.shape[1]):
-                cand = table[ki, j]
-                ok = cand >= 0
-                cc = np.where(ok, cand, 0)
-                key = tie_key((xy[cc, 0] - pxi) ** 2 + (xy[cc, 1] - pyi) ** 2, cc)
-                best = np.where(ok & (key < best), key, best)
-        d_other = np.sqrt((best >> KEY_SHIFT).astype(np.float64))
-        d_own = np.sqrt(((pxi - sx[ki]) ** 2 + (pyi - sy[ki]) ** 2).astype(np.float64))
-        leave = (d_other < d_own + 1.4143) & (best != np.iinfo(np.int64).max)
-        # Pixels of other cells: they can only join s if |p - s| - sqrt 2 < |p - t|.
-        # (Distances only prefilter candidates, with 0.08 px to spare: float32 will do.)
+
+        # Pixels of other cells can only join s if |p - s| - sqrt 2 < |p - t| (a move
+        # changes |p - s| by at most sqrt 2).  Distances here only prefilter, with 0.08 px
+        # to spare, so float32 will do.
         gy = (yw - sy[:, None])[:, :, None]
         gx = (xw - sx[:, None])[:, None, :]
         ds = np.sqrt((gy * gy + gx * gx).astype(np.float32))
         lc = np.where(other, lw, 0)
-        dl = np.sqrt(
-            ((yw[:, :, None] - xy[lc, 1]) ** 2 + (xw[:, None, :] - xy[lc, 0]) ** 2).astype(
-                np.float32
-            )
-        )
-        joinable = other & (ds < dl + 1.5)
-        del dl, lc, ds
+        dl2 = (yw[:, :, None] - xy[lc, 1]) ** 2 + (xw[:, None, :] - xy[lc, 0]) ** 2
+        joinable = other & (ds < np.sqrt(dl2.astype(np.float32)) + 1.5)
+        del ds, lc, dl2
         # Candidates on a window edge that is not the image border: the window is too small.
         cand = joinable | inner
         at_edge = (
@@ -316,62 +291,92 @@ class _LocalStep:
             | (cand[:, :, -1].any(axis=1) & (x0 + wb < w))
         )
         del cand
+
+        # The cells a site deals with, in a table (nb, K): labels within 2 px of its cell
+        # (its Voronoi neighbours own pixels next to it, so the nearest other site of any
+        # pixel of the cell is among them) and the owners of its joinable pixels.
+        touch = (ndimage.maximum_filter(inner, (1, 5, 5), mode="constant") & other) | joinable
+        tk, tr, tc = np.nonzero(touch)
+        pairs = np.unique(tk.astype(np.int64) * n + lw[tk, tr, tc])
+        nbr_site, nbr = pairs // n, pairs % n
+        counts = np.bincount(nbr_site, minlength=nb)
+        row_start = np.cumsum(counts) - counts
+        kk = max(int(counts.max()) if len(pairs) else 1, 1)
+        table = np.full((nb, kk), -1, np.int64)
+        table[nbr_site, np.arange(len(pairs)) - row_start[nbr_site]] = nbr
+        tsafe = np.maximum(table, 0)
+
+        # Pixels of the cell: exact nearest other site (key and table slot).  Only those
+        # with |p - u| < |p - s| + sqrt 2 can leave.
+        ki, ri, ci = np.nonzero(inner)
+        pyi, pxi = yw[ki, ri], xw[ki, ci]
+        cand = tsafe[ki]
+        key = tie_key((xy[cand, 0] - pxi[:, None]) ** 2 + (xy[cand, 1] - pyi[:, None]) ** 2, cand)
+        key[table[ki] < 0] = big
+        slot_i = np.argmin(key, axis=1)
+        key_i = key[np.arange(len(ki)), slot_i]
+        del cand, key
+        d_other = np.sqrt((key_i >> KEY_SHIFT).astype(np.float64))
+        d_own = np.sqrt(((pxi - sx[ki]) ** 2 + (pyi - sy[ki]) ** 2).astype(np.float64))
+        leave = (key_i != big) & (d_other < d_own + 1.4143)
         kj, rj, cj = np.nonzero(joinable)
-        self.ring_px += int(leave.sum()) + len(kj)
-        self.win_px += lw.size
+        lab_j = lw[kj, rj, cj].astype(np.int64)
+        slot_j = np.searchsorted(pairs, kj * n + lab_j) - row_start[kj]
+        # All candidate pixels: site slot k, position, nearest-other key, its table slot.
         k = np.r_[ki[leave], kj]
         py = np.r_[pyi[leave], yw[kj, rj]]
         px = np.r_[pxi[leave], xw[kj, cj]]
-        lab = np.r_[sites[ki[leave]], lw[kj, rj, cj]].astype(np.int64)
+        slot = np.r_[slot_i[leave], slot_j]
         is_in = np.r_[np.ones(int(leave.sum()), bool), np.zeros(len(kj), bool)]
-        # Nearest other site: inside the cell from the table, outside the pixel's owner.
-        o = lab.copy()
-        key_o = np.empty(len(k), np.int64)
-        nl = int(leave.sum())
-        key_o[:nl] = best[leave]
-        o[:nl] = best[leave] & ((1 << KEY_SHIFT) - 1)
-        oj = o[nl:]
-        key_o[nl:] = tie_key((xy[oj, 0] - px[nl:]) ** 2 + (xy[oj, 1] - py[nl:]) ** 2, oj)
-        # The 8 moves of each site.
-        tx = xy[sites, 0][:, None] + MOVES[None, :, 0]
-        ty = xy[sites, 1][:, None] + MOVES[None, :, 1]
+        key_o = np.r_[
+            key_i[leave],
+            tie_key((xy[lab_j, 0] - xw[kj, cj]) ** 2 + (xy[lab_j, 1] - yw[kj, rj]) ** 2, lab_j),
+        ]
+
+        # The 8 moves of each site; which candidate pixels change owner under each.
+        tx = sx[:, None] + MOVES[None, :, 0]
+        ty = sy[:, None] + MOVES[None, :, 1]
         valid = (tx >= 0) & (tx < w) & (ty >= 0) & (ty < h)
         valid &= self.occ[np.clip(ty, 0, h - 1), np.clip(tx, 0, w - 1)] < 0
-        me_all = sites[k]
-        d2 = (px[None, :] - tx[k].T) ** 2 + (py[None, :] - ty[k].T) ** 2  # (8, nring)
-        joins = tie_key(d2, np.broadcast_to(me_all, d2.shape)) < key_o[None, :]
+        d2 = (px[None, :] - tx[k].T) ** 2 + (py[None, :] - ty[k].T) ** 2  # (8, ncand)
+        joins = tie_key(d2, np.broadcast_to(sites[k], d2.shape)) < key_o[None, :]
         jj, pi = np.nonzero(joins != is_in[None, :])
-        sign = np.where(joins[jj, pi], 1.0, -1.0)
-        g = k[pi] * 8 + jj
+        sign = np.where(is_in[pi], -1.0, 1.0)
         pix = py[pi] * w + px[pi]
         pwt = ref.w[pix] * sign
         pwc = ref.wc[pix] * sign[:, None]
         pq = ref.q[pix] * sign
         chan = ref.channels
-        m8 = nb * 8
         W, S, Q = st.stats.W, st.stats.S, st.stats.Q
-        dWs = np.bincount(g, pwt, m8)
-        dSs = np.stack([np.bincount(g, pwc[:, ch], m8) for ch in range(chan)], axis=1)
-        dQs = np.bincount(g, pq, m8)
+
+        def sums(index, size):
+            return (
+                np.bincount(index, pwt, size),
+                np.stack([np.bincount(index, pwc[:, ch], size) for ch in range(chan)], axis=1),
+                np.bincount(index, pq, size),
+            )
+
+        # The moving cell, per (site, move).
+        m8 = nb * 8
+        g = k[pi] * 8 + jj
+        dWs, dSs, dQs = sums(g, m8)
         sg = np.repeat(sites, 8)
         Wn, Sn, Qn = W[sg] + dWs, S[sg] + dSs, Q[sg] + dQs
+        cs = None
         if st.rule == "paper":
             cs = ref.color[np.clip(ty, 0, h - 1) * w + np.clip(tx, 0, w - 1)].reshape(m8, chan)
-            es_new = cell_energy(Wn, Sn, Qn, cs.astype(np.float64))
-        else:
-            cs = None
-            es_new = cell_energy(Wn, Sn, Qn)
-        # The other cells: one group per (site, move, other cell).
-        oc = o[pi]
-        grp, inv = np.unique(g * n + oc, return_inverse=True)
-        inv = inv.ravel()
-        go, cell_o = grp // n, grp % n
-        dWo = -np.bincount(inv, pwt, len(grp))
-        dSo = -np.stack([np.bincount(inv, pwc[:, ch], len(grp)) for ch in range(chan)], axis=1)
-        dQo = -np.bincount(inv, pq, len(grp))
-        Wo, So, Qo = W[cell_o] + dWo, S[cell_o] + dSo, Q[cell_o] + dQo
-        eo_new = st.energies(Wo, So, Qo, st.colors[cell_o])
-        dE = es_new - st.cell_e[sg] + np.bincount(go, eo_new - st.cell_e[cell_o], m8)
+            cs = cs.astype(np.float64)
+        es_new = cell_energy(Wn, Sn, Qn, cs)
+        # The other cells, per (site, move, table slot): they get what s gives up.
+        go = g * kk + slot[pi]
+        touched = np.bincount(go, minlength=m8 * kk) > 0
+        dWo, dSo, dQo = sums(go, m8 * kk)
+        cell_o = np.repeat(table, 8, axis=0).reshape(-1)
+        co_safe = np.maximum(cell_o, 0)
+        Wo, So, Qo = W[co_safe] - dWo, S[co_safe] - dSo, Q[co_safe] - dQo
+        eo_new = st.energies(Wo, So, Qo, st.colors[co_safe])
+        eo_change = np.where(touched, eo_new - st.cell_e[co_safe], 0.0)
+        dE = es_new - st.cell_e[sg] + eo_change.reshape(m8, kk).sum(axis=1)
         dE = dE.reshape(nb, 8)
         dE[~valid] = np.inf
         best_j = np.argmin(dE, axis=1)
@@ -382,55 +387,115 @@ class _LocalStep:
         boxes[sites[at_edge]] += np.array([-MARGIN, MARGIN, -MARGIN, MARGIN])
         np.clip(boxes[:, 0:2], 0, h, out=boxes[:, 0:2])
         np.clip(boxes[:, 2:4], 0, w, out=boxes[:, 2:4])
-        # Overlap check, as if the sites were taken one by one in priority order: a site's
-        # evaluation stands unless a cell it read (its own, the owners of its candidate
-        # pixels, its neighbours) is changed by an earlier site's move in this group.
-        claim_cell = np.r_[sites, lab, nbr].astype(np.int64)
-        claim_site = np.r_[np.arange(nb), k, nbr_site]
+        # Overlap check, as if the sites were taken one by one in order: a site's
+        # evaluation stands unless a cell it read (its own or one in its table) is changed
+        # by an earlier site's move in this group.
+        claim_cell = np.r_[sites, nbr]
+        claim_site = np.r_[np.arange(nb), nbr_site]
         movers = take & ~at_edge
         chosen = movers[k[pi]] & (jj == best_j[k[pi]])
         cp = pi[chosen]
-        mod_cell = np.r_[sites[movers], o[cp]]
+        mod_cell = np.r_[sites[movers], table[k[cp], slot[cp]]]
         mod_site = np.r_[np.nonzero(movers)[0], k[cp]]
         first_mod = self.scratch
         np.minimum.at(first_mod, mod_cell, mod_site)
         stale = np.zeros(nb, bool)
         stale[claim_site[first_mod[claim_cell] < claim_site]] = True
-        first_mod[mod_cell] = np.iinfo(np.int64).max
+        first_mod[mod_cell] = big
         self.conflicts += int(stale.sum())
         self.grown += int(at_edge.sum())
-        lost = stale | at_edge
         apply = movers & ~stale
         if apply.any():
-            chosen = apply[k[pi]] & (jj == best_j[k[pi]])
-            cp = pi[chosen]
-            newlab = np.where(sign[chosen] > 0, sites[k[cp]], o[cp])
-            labels.reshape(-1)[py[cp] * w + px[cp]] = newlab
-            ga = np.nonzero(apply)[0] * 8 + best_j[apply]
-            moved = sites[apply]
-            W[moved], S[moved], Q[moved] = Wn[ga], Sn[ga], Qn[ga]
-            st.cell_e[moved] = es_new[ga]
-            gsel = np.isin(go, ga)
-            co = cell_o[gsel]
-            W[co], S[co], Q[co] = Wo[gsel], So[gsel], Qo[gsel]
-            st.cell_e[co] = eo_new[gsel]
-            self.energy += float(gain[apply].sum())
-            old = xy[moved].copy()
-            xy[moved, 0] = tx[apply, best_j[apply]]
-            xy[moved, 1] = ty[apply, best_j[apply]]
-            self.occ[old[:, 1], old[:, 0]] = -1
-            self.occ[xy[moved, 1], xy[moved, 0]] = moved.astype(np.int32)
-            if cs is not None:
-                st.colors[moved] = cs[ga]
-            else:
-                changed = np.r_[moved, co]
-                st.colors[changed] = mean_colors(
-                    W[changed], S[changed], fallback=ref.site_colors(xy[changed])
-                )
-            self.moves += len(moved)
-            # Cells that changed may now have a better move; so may the mover's neighbours.
-            next_active[mod_cell[apply[mod_site]]] = True
-        return sites[lost]
+            self._apply(
+                apply,
+                sites,
+                best_j,
+                gain,
+                tx,
+                ty,
+                k,
+                pi,
+                jj,
+                sign,
+                px,
+                py,
+                slot,
+                table,
+                Wn,
+                Sn,
+                Qn,
+                es_new,
+                Wo,
+                So,
+                Qo,
+                eo_new,
+                touched,
+                cs,
+                kk,
+            )
+            applied = apply[mod_site]
+            next_active[mod_cell[applied]] = True  # changed cells may now have better moves
+        return sites[stale | at_edge]
+
+    def _apply(
+        self,
+        apply,
+        sites,
+        best_j,
+        gain,
+        tx,
+        ty,
+        k,
+        pi,
+        jj,
+        sign,
+        px,
+        py,
+        slot,
+        table,
+        Wn,
+        Sn,
+        Qn,
+        es_new,
+        Wo,
+        So,
+        Qo,
+        eo_new,
+        touched,
+        cs,
+        kk,
+    ):
+        """Commit the chosen moves: labels, sums, energies, positions, colours."""
+        st, ref = self.s, self.s.ref
+        W, S, Q = st.stats.W, st.stats.S, st.stats.Q
+        xy, w = st.xy, self.w
+        chosen = apply[k[pi]] & (jj == best_j[k[pi]])
+        cp = pi[chosen]
+        newlab = np.where(sign[chosen] > 0, sites[k[cp]], table[k[cp], slot[cp]])
+        st.labels.reshape(-1)[py[cp] * w + px[cp]] = newlab
+        ga = np.nonzero(apply)[0] * 8 + best_j[apply]
+        moved = sites[apply]
+        W[moved], S[moved], Q[moved] = Wn[ga], Sn[ga], Qn[ga]
+        st.cell_e[moved] = es_new[ga]
+        go = (ga[:, None] * kk + np.arange(kk)[None, :]).reshape(-1)
+        go = go[touched[go]]
+        co = np.repeat(table, 8, axis=0).reshape(-1)[go]
+        W[co], S[co], Q[co] = Wo[go], So[go], Qo[go]
+        st.cell_e[co] = eo_new[go]
+        self.energy += float(gain[apply].sum())
+        old = xy[moved].copy()
+        xy[moved, 0] = tx[apply, best_j[apply]]
+        xy[moved, 1] = ty[apply, best_j[apply]]
+        self.occ[old[:, 1], old[:, 0]] = -1
+        self.occ[xy[moved, 1], xy[moved, 0]] = moved.astype(np.int32)
+        if cs is not None:
+            st.colors[moved] = cs[ga]
+        else:
+            changed = np.r_[moved, co]
+            st.colors[changed] = mean_colors(
+                W[changed], S[changed], fallback=ref.site_colors(xy[changed])
+            )
+        self.moves += len(moved)
 
 
 def local_step(
@@ -468,6 +533,8 @@ def local_step(
         "sweeps": done,
         "moves": step.moves,
         "evaluations": step.evaluations,
+        "retried_stale": step.conflicts,
+        "retried_grown": step.grown,
         "predicted_energy": step.energy,
     }
 
@@ -484,103 +551,53 @@ def _finish(state: State, ids: np.ndarray, params, history: dict, alpha) -> Patt
         count = np.bincount(state.labels.reshape(-1), minlength=len(state.xy))
         cell_alpha = (state.stats.W / np.maximum(count, 1)).astype(np.float32)
     return Pattern(
-        tuple(state.labels.shape), ids, state.xy.copy(), colors, cell_alpha, params,
-        state.energy, history,
+        tuple(state.labels.shape),
+        ids,
+        state.xy.copy(),
+        colors,
+        cell_alpha,
+        params,
+        state.energy,
+        history,
     )
 
 
-def coarse_levels(shape: tuple[int, int], n_sites: int) -> int:
-    """How many times the image can be halved keeping cells of at least ~6 px spacing."""
-    h, w = shape
-    spacing = np.sqrt(h * w / max(n_sites, 1))
-    levels = 0
-    while levels < 3 and spacing / 2 ** (levels + 1) >= 6 and min(h, w) >> (levels + 1) >= 32:
-        levels += 1
-    return levels
-
-
-def _unique_sites(xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Clip sites into the image and move any that share a pixel to the nearest free one."""
-    h, w = shape
-    xy = xy.copy()
-    np.clip(xy[:, 0], 0, w - 1, out=xy[:, 0])
-    np.clip(xy[:, 1], 0, h - 1, out=xy[:, 1])
-    key = xy[:, 1] * w + xy[:, 0]
-    _, first = np.unique(key, return_index=True)
-    if len(first) == len(xy):
-        return xy
-    taken = set(key[first].tolist())
-    dup = np.setdiff1d(np.arange(len(xy)), first)
-    for i in dup:
-        x, y = int(xy[i, 0]), int(xy[i, 1])
-        for radius in range(1, max(h, w)):
-            ring = [
-                (x + dx, y + dy)
-                for dy in range(-radius, radius + 1)
-                for dx in range(-radius, radius + 1)
-                if max(abs(dx), abs(dy)) == radius
-            ]
-            free = [(a, b) for a, b in ring if 0 <= a < w and 0 <= b < h and b * w + a not in taken]
-            if free:
-                xy[i] = free[0]
-                taken.add(free[0][1] * w + free[0][0])
-                break
-    return xy
-
-
-def generate(
-    color, alpha, params, backend, report: Reporter, *, density=None, stages: bool = False
-) -> Pattern:
-    """Initial lattice (4.1), global step (4.2), local step (4.3).
-
-    With ``multiscale`` the global and local steps first run on the image halved one or
-    more times (sites at halved positions), then the local step refines each finer level
-    up to full size; without it, the paper's single-scale method runs.  ``stages`` also
-    records E_color at full size right after the global step (costs one more labelling).
-    """
+def generate(color, alpha, params, backend, report: Reporter, *, density=None) -> Pattern:
+    """Initial lattice (4.1), global step (4.2), local step (4.3)."""
     ref = Reference.from_image(color, alpha)
     shape = ref.shape
     rule = params.color_rule
     report("initial sites", 0.0)
     t0 = time.perf_counter()
     xy = hex_lattice_sites(
-        shape, interval=params.cell_size, cells=params.cells, jitter=params.jitter,
-        seed=params.seed, density=density, density_strength=params.density_strength,
+        shape,
+        interval=params.cell_size,
+        cells=params.cells,
+        jitter=params.jitter,
+        seed=params.seed,
+        density=density,
+        density_strength=params.density_strength,
     )
     state = State(ref, xy, backend.labels(xy, shape), rule)
     history = {"initial": state.energy, "cells": len(xy), "time_initial": time.perf_counter() - t0}
-    levels = coarse_levels(shape, len(xy)) if params.multiscale else 0
-    history["levels"] = levels
     t0 = time.perf_counter()
-    if levels:
-        coarse = ref.halved(levels)
-        cxy = _unique_sites(xy >> levels, coarse.shape)
-        state = State(coarse, cxy, backend.labels(cxy, coarse.shape), rule)
     state, iters = global_step(
         state, backend, params.global_iterations, params.global_tolerance, report
     )
-    history["global_iterations"] = iters
-    history["time_global"] = time.perf_counter() - t0
-    if levels and stages:
-        gxy = _unique_sites(state.xy << levels, shape)
-        history["global"] = State(ref, gxy, backend.labels(gxy, shape, exact_ties=False), rule).energy
+    history.update(global_iterations=iters, time_global=time.perf_counter() - t0)
+    history["global"] = state.energy
     t0 = time.perf_counter()
-    sweeps = moves = 0
-    for level in range(levels, -1, -1):
-        if level < levels:  # up one level: double the positions
-            lref = ref if level == 0 else ref.halved(level)
-            lxy = _unique_sites(state.xy << 1, lref.shape)
-            state = State(lref, lxy, backend.labels(lxy, lref.shape), rule)
-        if level == levels == 0:
-            history["global"] = state.energy
-        state, record = local_step(
-            state, params.local_sweeps, params.local_tolerance, params.seed, report
-        )
-        sweeps += record["sweeps"]
-        moves += record["moves"]
-    history.update(local=state.energy, time_local=time.perf_counter() - t0,
-                   local_sweeps=sweeps, local_moves=moves,
-                   predicted=record["predicted_energy"])
+    state, record = local_step(
+        state, params.local_sweeps, params.local_tolerance, params.seed, report
+    )
+    history.update(
+        local=state.energy,
+        time_local=time.perf_counter() - t0,
+        local_sweeps=record["sweeps"],
+        local_moves=record["moves"],
+        local_evaluations=record["evaluations"],
+        predicted=record["predicted_energy"],
+    )
     ids = np.arange(len(state.xy), dtype=np.int64)
     return _finish(state, ids, params, history, alpha)
 
@@ -595,6 +612,10 @@ def refine(color, alpha, pattern: Pattern, params, backend, report: Reporter) ->
     state, record = local_step(
         state, params.local_sweeps, params.local_tolerance, params.seed, report
     )
-    history.update(local=state.energy, time_local=time.perf_counter() - t0,
-                   local_sweeps=record["sweeps"], predicted=record["predicted_energy"])
+    history.update(
+        local=state.energy,
+        time_local=time.perf_counter() - t0,
+        local_sweeps=record["sweeps"],
+        predicted=record["predicted_energy"],
+    )
     return _finish(state, pattern.ids.copy(), params, history, alpha)

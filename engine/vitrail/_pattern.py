@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from ._schema import Params, ParamError
+from ._schema import ParamError, Params
 
 __all__ = ["Pattern", "SiteError", "write_atomic"]
 
@@ -70,6 +70,15 @@ class Pattern:
         h, w = self.shape
         if xy[:, 0].min() < 0 or xy[:, 1].min() < 0 or xy[:, 0].max() >= w or xy[:, 1].max() >= h:
             raise SiteError(f"a site lies outside the {w}x{h} image")
+        key = xy[:, 1] * w + xy[:, 0]
+        order = np.argsort(key, kind="stable")
+        same = np.nonzero(key[order][1:] == key[order][:-1])[0]
+        if len(same):
+            a, b = order[same[0]], order[same[0] + 1]
+            raise SiteError(
+                f"sites {int(ids[a])} and {int(ids[b])} are both at pixel "
+                f"({int(xy[a, 0])}, {int(xy[a, 1])}); move or delete one of them"
+            )
         object.__setattr__(self, "ids", ids)
         object.__setattr__(self, "xy", xy)
         object.__setattr__(self, "colors", np.asarray(self.colors, np.float32))
@@ -150,12 +159,17 @@ class Pattern:
             "params": self.params.to_dict(),
             "energy": None if not np.isfinite(self.energy) else float(self.energy),
             "sites": [
-                {"id": int(i), "x": int(p[0]), "y": int(p[1]), "color": [round(float(v), 6) for v in c]}
-                for i, p, c in zip(self.ids, self.xy, self.colors)
+                {
+                    "id": int(i),
+                    "x": int(p[0]),
+                    "y": int(p[1]),
+                    "color": [round(float(v), 6) for v in c],
+                }
+                for i, p, c in zip(self.ids, self.xy, self.colors, strict=True)
             ],
         }
         if self.alpha is not None:
-            for s, a in zip(d["sites"], self.alpha):
+            for s, a in zip(d["sites"], self.alpha, strict=True):
                 s["alpha"] = round(float(a), 6)
         return d
 
@@ -165,7 +179,7 @@ class Pattern:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Pattern:
         if not isinstance(d, dict) or d.get("format") != FORMAT:
-            raise SiteError(f"not a vitrail site layout (expected \"format\": \"{FORMAT}\")")
+            raise SiteError(f'not a vitrail site layout (expected "format": "{FORMAT}")')
         if d.get("version") != FORMAT_VERSION:
             raise SiteError(f"site layout version {d.get('version')!r} is not supported")
         try:
@@ -184,9 +198,13 @@ class Pattern:
             raise SiteError("site layout mixes colour channel counts")
         energy = d.get("energy")
         return cls(
-            shape, np.array(ids, np.int64), np.array(xy, np.int64).reshape(-1, 2),
-            np.array(colors, np.float32), None if alpha is None else np.array(alpha, np.float32),
-            params, float("nan") if energy is None else float(energy),
+            shape,
+            np.array(ids, np.int64),
+            np.array(xy, np.int64).reshape(-1, 2),
+            np.array(colors, np.float32),
+            None if alpha is None else np.array(alpha, np.float32),
+            params,
+            float("nan") if energy is None else float(energy),
         )
 
     @classmethod

@@ -74,9 +74,7 @@ def to_working(image: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, Layout
     return color, alpha, Layout(image.dtype, image.ndim, channels, has_alpha)
 
 
-def from_working(
-    color: np.ndarray, alpha: np.ndarray | None, layout: Layout
-) -> np.ndarray:
+def from_working(color: np.ndarray, alpha: np.ndarray | None, layout: Layout) -> np.ndarray:
     """Join float32 colour (and alpha) back into the caller's dtype and channel layout."""
     parts = [color[:, :, : layout.channels]]
     if layout.has_alpha:

@@ -69,9 +69,7 @@ class Param:
             raise ParamError(f"{self.name}: {value!r} is not a boolean; use true or false")
         if kind == "choice":
             if value not in self.nicks:
-                raise ParamError(
-                    f"{self.name}: {value!r} is not one of {', '.join(self.nicks)}"
-                )
+                raise ParamError(f"{self.name}: {value!r} is not one of {', '.join(self.nicks)}")
             return value
         if kind == "color":
             return parse_color(value, self.name)
@@ -110,7 +108,7 @@ _HEX = re.compile(r"^#?([0-9a-fA-F]{6})$")
 
 
 def parse_color(value: Any, name: str = "color") -> str:
-    """Normalise a colour to ``#rrggbb``; accepts ``#rrggbb``, ``rrggbb`` or an (r, g, b) in [0, 1]."""
+    """Normalise a colour to ``#rrggbb``; accepts ``#rrggbb``, ``rrggbb`` or (r, g, b) in 0..1."""
     if isinstance(value, str):
         m = _HEX.match(value.strip())
         if m:
@@ -138,118 +136,216 @@ def param(name: str, kind: str, label: str, help: str, default: Any, **kw: Any) 
 SCHEMA: tuple[Param, ...] = (
     # --- pattern generation (sections 3 and 4) -------------------------------------------
     param(
-        "cell_size", "float", "Cell size",
+        "cell_size",
+        "float",
+        "Cell size",
         "Expected distance between neighbouring sites of the initial hexagonal lattice "
         "(section 4.1). Ignored when Cells is set.",
-        20.0, minimum=2.0, maximum=2000.0, soft_minimum=4.0, soft_maximum=200.0, unit="px",
+        20.0,
+        minimum=2.0,
+        maximum=2000.0,
+        soft_minimum=4.0,
+        soft_maximum=200.0,
+        unit="px",
     ),
     param(
-        "cells", "int", "Cells",
+        "cells",
+        "int",
+        "Cells",
         "Target number of cells; 0 derives it from Cell size.",
-        0, minimum=0, maximum=2_000_000, soft_minimum=0, soft_maximum=50_000,
+        0,
+        minimum=0,
+        maximum=2_000_000,
+        soft_minimum=0,
+        soft_maximum=50_000,
     ),
     param(
-        "jitter", "float", "Jitter",
+        "jitter",
+        "float",
+        "Jitter",
         "Random displacement of each initial site from its lattice point, as a fraction of "
         "the cell size (section 4.1).",
-        0.25, minimum=0.0, maximum=1.0, soft_minimum=0.0, soft_maximum=1.0,
+        0.25,
+        minimum=0.0,
+        maximum=1.0,
+        soft_minimum=0.0,
+        soft_maximum=1.0,
     ),
     param(
-        "density_strength", "float", "Density strength",
+        "density_strength",
+        "float",
+        "Density strength",
         "How much denser the cells get where the density map is bright: at full brightness "
         "the cell spacing is divided by this factor (1 = no effect).",
-        2.0, minimum=1.0, maximum=8.0, soft_minimum=1.0, soft_maximum=4.0,
+        2.0,
+        minimum=1.0,
+        maximum=8.0,
+        soft_minimum=1.0,
+        soft_maximum=4.0,
     ),
     param(
-        "color_rule", "choice", "Cell colour",
+        "color_rule",
+        "choice",
+        "Cell colour",
         "How each cell's colour is chosen while optimising.",
         "mean",
         choices=(
             Choice("mean", "Mean colour", "Each cell takes its mean colour (least squares)."),
-            Choice("paper", "Site colour (paper)",
-                   "Each cell takes the colour under its site, as in the paper."),
+            Choice(
+                "paper",
+                "Site colour (paper)",
+                "Each cell takes the colour under its site, as in the paper.",
+            ),
         ),
     ),
     param(
-        "global_iterations", "int", "Global iterations",
+        "global_iterations",
+        "int",
+        "Global iterations",
         "Most iterations of the global step that moves all sites at once (section 4.2); "
         "0 skips it.",
-        40, minimum=0, maximum=1000, soft_minimum=0, soft_maximum=100,
+        40,
+        minimum=0,
+        maximum=1000,
+        soft_minimum=0,
+        soft_maximum=100,
     ),
     param(
-        "global_tolerance", "float", "Global tolerance",
+        "global_tolerance",
+        "float",
+        "Global tolerance",
         "The global step stops when E_color falls by less than this fraction in an iteration.",
-        0.002, minimum=0.0, maximum=1.0, soft_minimum=0.0, soft_maximum=0.05,
+        0.002,
+        minimum=0.0,
+        maximum=1.0,
+        soft_minimum=0.0,
+        soft_maximum=0.05,
     ),
     param(
-        "local_sweeps", "int", "Local sweeps",
+        "local_sweeps",
+        "int",
+        "Local sweeps",
         "Most sweeps of the local step that moves one site at a time with the exact change "
         "of E_color (section 4.3); 0 skips it.",
-        30, minimum=0, maximum=1000, soft_minimum=0, soft_maximum=100,
+        30,
+        minimum=0,
+        maximum=1000,
+        soft_minimum=0,
+        soft_maximum=100,
     ),
     param(
-        "local_tolerance", "float", "Local tolerance",
+        "local_tolerance",
+        "float",
+        "Local tolerance",
         "The local step stops when E_color falls by less than this fraction in a sweep.",
-        0.0005, minimum=0.0, maximum=1.0, soft_minimum=0.0, soft_maximum=0.05,
+        0.0005,
+        minimum=0.0,
+        maximum=1.0,
+        soft_minimum=0.0,
+        soft_maximum=0.05,
     ),
     param(
-        "multiscale", "bool", "Coarse to fine",
-        "Optimise on halved copies of the image first, then refine at full size: several "
-        "times faster for the same kind of result. Off runs the paper's single-scale method.",
-        True,
-    ),
-    param(
-        "seed", "int", "Seed",
+        "seed",
+        "int",
+        "Seed",
         "Seed of every random choice (jitter, glass variation); same seed, same mosaic.",
-        0, minimum=0, maximum=2**31 - 1, soft_minimum=0, soft_maximum=9999, group="run",
+        0,
+        minimum=0,
+        maximum=2**31 - 1,
+        soft_minimum=0,
+        soft_maximum=9999,
+        group="run",
     ),
     param(
-        "backend", "choice", "Backend",
+        "backend",
+        "choice",
+        "Backend",
         "Where the discrete Voronoi image is computed.",
         "cpu",
-        choices=(
-            Choice("cpu", "CPU", "numpy and scipy on the processor."),
-        ),
+        choices=(Choice("cpu", "CPU", "numpy and scipy on the processor."),),
         group="run",
     ),
     # --- effects (section 5) -------------------------------------------------------------
     param(
-        "lead_width", "float", "Lead width",
+        "lead_width",
+        "float",
+        "Lead width",
         "Base width W_base of the lead lines between cells (equation 2); 0 draws no lead.",
-        2.0, minimum=0.0, maximum=100.0, soft_minimum=0.0, soft_maximum=10.0, unit="px",
+        2.0,
+        minimum=0.0,
+        maximum=100.0,
+        soft_minimum=0.0,
+        soft_maximum=10.0,
+        unit="px",
         group="effects",
     ),
     param(
-        "lead_contrast", "float", "Lead contrast",
+        "lead_contrast",
+        "float",
+        "Lead contrast",
         "W_color of equation 2: extra lead width per unit of colour difference D_color "
         "between the two cells (D_color is the RGB distance in [0, 1] units, at most about 1.73).",
-        3.0, minimum=0.0, maximum=100.0, soft_minimum=0.0, soft_maximum=10.0, unit="px",
+        3.0,
+        minimum=0.0,
+        maximum=100.0,
+        soft_minimum=0.0,
+        soft_maximum=10.0,
+        unit="px",
         group="effects",
     ),
     param(
-        "lead_color", "color", "Lead colour", "Colour of the lead lines.", "#1c1c1c",
+        "lead_color",
+        "color",
+        "Lead colour",
+        "Colour of the lead lines.",
+        "#1c1c1c",
         group="effects",
     ),
     param(
-        "border_lead", "bool", "Lead along the border",
-        "Also draw lead along the edges of the image.", True, group="effects",
+        "border_lead",
+        "bool",
+        "Lead along the border",
+        "Also draw lead along the edges of the image.",
+        True,
+        group="effects",
     ),
     param(
-        "glass_variation", "float", "Glass variation",
+        "glass_variation",
+        "float",
+        "Glass variation",
         "Amplitude of the random colour variation at each cell corner, Gouraud-shaded across "
         "the cell (section 5.2); 0 gives flat cells.",
-        0.06, minimum=0.0, maximum=1.0, soft_minimum=0.0, soft_maximum=0.3, group="effects",
-    ),
-    param(
-        "output_scale", "float", "Output scale",
-        "Render the mosaic this many times larger than the input, without re-optimising.",
-        1.0, minimum=0.05, maximum=16.0, soft_minimum=0.25, soft_maximum=8.0, unit="x",
+        0.06,
+        minimum=0.0,
+        maximum=1.0,
+        soft_minimum=0.0,
+        soft_maximum=0.3,
         group="effects",
     ),
     param(
-        "palette_size", "int", "Palette size",
+        "output_scale",
+        "float",
+        "Output scale",
+        "Render the mosaic this many times larger than the input, without re-optimising.",
+        1.0,
+        minimum=0.05,
+        maximum=16.0,
+        soft_minimum=0.25,
+        soft_maximum=8.0,
+        unit="x",
+        group="effects",
+    ),
+    param(
+        "palette_size",
+        "int",
+        "Palette size",
         "Number of distinct glass colours in the cutting pattern's legend.",
-        16, minimum=1, maximum=256, soft_minimum=2, soft_maximum=64, group="effects",
+        16,
+        minimum=1,
+        maximum=256,
+        soft_minimum=2,
+        soft_maximum=64,
+        group="effects",
     ),
 )
 
@@ -277,9 +373,7 @@ def _replace(self: Any, **changes: Any) -> Any:
 def _check_names(values: Mapping[str, Any]) -> None:
     unknown = sorted(set(values) - set(_BY_NAME))
     if unknown:
-        raise ParamError(
-            f"unknown parameter(s) {', '.join(unknown)}; known: {', '.join(_BY_NAME)}"
-        )
+        raise ParamError(f"unknown parameter(s) {', '.join(unknown)}; known: {', '.join(_BY_NAME)}")
 
 
 def _from_dict(cls: Any, values: Mapping[str, Any]) -> Any:

@@ -31,9 +31,7 @@ class VoronoiBackend(Protocol):
 
     name: str
 
-    def labels(
-        self, xy: np.ndarray, shape: tuple[int, int], exact_ties: bool = True
-    ) -> np.ndarray:
+    def labels(self, xy: np.ndarray, shape: tuple[int, int], exact_ties: bool = True) -> np.ndarray:
         """``(H, W) int32`` index of the nearest site of ``xy`` ``(N, 2)`` (x, y) per pixel.
 
         With ``exact_ties`` False, ties may go to any of the nearest sites (faster; the
@@ -47,9 +45,7 @@ class CpuBackend:
 
     name = "cpu"
 
-    def labels(
-        self, xy: np.ndarray, shape: tuple[int, int], exact_ties: bool = True
-    ) -> np.ndarray:
+    def labels(self, xy: np.ndarray, shape: tuple[int, int], exact_ties: bool = True) -> np.ndarray:
         h, w = shape
         xy = np.asarray(xy, np.int64)
         # Site pixel -> lowest index sitting on it (reverse order, so the lowest writes last).
