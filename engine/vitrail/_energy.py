@@ -21,8 +21,8 @@ class Reference:
 
     color: np.ndarray  # (P, C) float32
     w: np.ndarray  # (P,) float32, alpha or ones
-    wc: np.ndarray  # (P, C) float32, w * color
-    q: np.ndarray  # (P,) float32, w * |color|^2
+    wc: np.ndarray  # (P, C) float64, w * color
+    q: np.ndarray  # (P,) float64, w * |color|^2
     shape: tuple[int, int]
 
     @classmethod
@@ -32,8 +32,9 @@ class Reference:
         weight = (
             np.ones(h * w, np.float32) if alpha is None else alpha.reshape(-1).astype(np.float32)
         )
-        wc = flat * weight[:, None]
-        q = (wc * flat).sum(axis=1, dtype=np.float32)
+        # float64 sums: E = Q - |S|^2 / W cancels, so float32 inputs would cost digits.
+        wc = flat * weight[:, None].astype(np.float64)
+        q = (wc * flat).sum(axis=1)
         return cls(flat, weight, wc, q, (h, w))
 
     @property

@@ -38,6 +38,8 @@ MOVES = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (
 # outside the cell can join it, and its neighbours are looked for 2 px around it.  A cell
 # that outgrows its window (candidates on the window's edge) is retried with a larger one.
 MARGIN = 4
+# Window pixels evaluated at once in the local step (bounds its memory, ~100 B a pixel).
+WINDOW_PIXELS = 1_000_000
 
 
 @dataclass
@@ -247,7 +249,13 @@ class _LocalStep:
         retry = []
         for cls in np.unique(size_class):
             part = sites[size_class == cls]
-            retry.append(self._evaluate_and_apply(part, boxes, next_active))
+            # Bound the memory of one evaluation: about WINDOW_PIXELS window pixels.
+            per_site = float(2.0 ** cls) ** 2
+            chunk = max(1, int(WINDOW_PIXELS // per_site))
+            for start in range(0, len(part), chunk):
+                retry.append(
+                    self._evaluate_and_apply(part[start : start + chunk], boxes, next_active)
+                )
         return np.concatenate(retry)
 
     def _evaluate_and_apply(self, sites, boxes, next_active):

@@ -1,0 +1,44 @@
+# vitrail: every set-up step a fresh machine needs lives here (CI runs .ci/run -> make test).
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+PYTHON := $(BIN)/python
+# Kept for the host-adapter fragments in mk/ (they expect VENV and PY).
+STAMP := $(VENV)/.installed-stamp
+
+.PHONY: all venv demo test bench lint format clean
+
+all: test
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+## make demo: install, then write the mosaic of the bundled sample photo and print where.
+demo: venv
+	$(BIN)/vitrail demo -o vitrail-demo.png
+
+## make test: install the test dependencies, then run every test.
+test: venv
+	$(BIN)/pytest
+
+## make bench: the benchmark tables (see bench/README.md).
+bench: venv
+	$(PYTHON) bench/bench_engine.py
+
+lint: venv
+	$(BIN)/ruff check engine tests bench gimp_plugin blender_addon packaging
+	$(BIN)/ruff format --check engine tests bench gimp_plugin blender_addon packaging
+
+format: venv
+	$(BIN)/ruff format engine tests bench gimp_plugin blender_addon packaging
+	$(BIN)/ruff check --fix engine tests bench gimp_plugin blender_addon packaging
+
+clean:
+	rm -rf $(VENV) build dist engine/*.egg-info .pytest_cache bench/out
+
+-include mk/*.mk

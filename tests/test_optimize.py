@@ -1,0 +1,119 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import vitrail
+from vitrail import _optimize as opt
+from vitrail._energy import Reference, direct_energy
+from vitrail._lattice import hex_lattice_sites
+from vitrail._progress import Reporter
+from vitrail._voronoi import CpuBackend
+
+BACKEND = CpuBackend()
+
+
+def fresh_state(img, xy, rule, alpha=None):
+    ref = Reference.from_image(img, alpha)
+    return opt.State(ref, np.asarray(xy, np.int64), BACKEND.labels(xy, ref.shape), rule)
+
+
+def recomputed(state):
+    """E_color from scratch: exact labels of the current sites, pixel by pixel."""
+    labels = BACKEND.labels(state.xy, state.labels.shape)
+    scratch = opt.State(state.ref, state.xy.copy(), labels, state.rule)
+    return labels, direct_energy(state.ref, labels, scratch.colors)
+
+
+@pytest.mark.parametrize("rule", ["mean", "paper"])
+def test_local_step_prediction_equals_recomputed_energy(shapes, rule):
+    xy = hex_lattice_sites(shapes.shape[:2], interval=8, jitter=0.4, seed=2)
+    state = fresh_state(shapes, xy, rule)
+    before = state.energy
+    state, record = opt.local_step(state, 6, 0.0, 0, Reporter(None))
+    labels, energy = recomputed(state)
+    assert record["moves"] > 0
+    np.testing.assert_array_equal(state.labels, labels)
+    assert record["predicted_energy"] == pytest.approx(energy, rel=1e-9, abs=1e-9)
+    assert energy <= before
+
+
+@pytest.mark.parametrize("rule", ["mean", "paper"])
+def test_local_step_never_increases_energy(shapes, rule):
+    xy = hex_lattice_sites(shapes.shape[:2], interval=7, jitter=0.5, seed=5)
+    state = fresh_state(shapes, xy, rule)
+    energies = [recomputed(state)[1]]
+    for _ in range(4):
+        state, _ = opt.local_step(state, 1, 0.0, 0, Reporter(None))
+        energies.append(recomputed(state)[1])
+    assert all(b <= a + 1e-9 for a, b in zip(energies, energies[1:], strict=False))
+    assert energies[-1] < energies[0]
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    h=st.integers(6, 30),
+    w=st.integers(6, 30),
+    n=st.integers(2, 25),
+    rule=st.sampled_from(["mean", "paper"]),
+    with_alpha=st.booleans(),
+)
+def test_exactness_on_random_images_and_sites(seed, h, w, n, rule, with_alpha):
+    rng = np.random.default_rng(seed)
+    img = rng.random((h, w, 3)).astype(np.float32)
+    alpha = rng.random((h, w)).astype(np.float32) if with_alpha else None
+    flat = rng.choice(h * w, size=min(n, h * w), replace=False)
+    xy = np.stack([flat % w, flat // w], axis=1)
+    state = fresh_state(img, xy, rule, alpha)
+    state, record = opt.local_step(state, 3, 0.0, seed, Reporter(None))
+    labels, energy = recomputed(state)
+    np.testing.assert_array_equal(state.labels, labels)
+    assert record["predicted_energy"] == pytest.approx(energy, rel=1e-7, abs=1e-7)
+
+
+@pytest.mark.parametrize("rule", ["mean", "paper"])
+def test_global_and_local_halve_the_error_on_flat_shapes(shapes, rule):
+    pattern = vitrail.optimize(shapes, cell_size=8, color_rule=rule)
+    h = pattern.history
+    assert h["global"] < h["initial"]
+    assert h["local"] <= h["global"]
+    assert h["local"] < 0.5 * h["initial"]
+    assert pattern.energy == pytest.approx(h["predicted"], rel=1e-9)
+
+
+def test_four_quadrants_need_four_cells_worth_of_error_to_vanish(quadrants):
+    # With cells aligned to the quadrants the error vanishes; the optimiser gets close.
+    pattern = vitrail.optimize(quadrants, cell_size=10, jitter=0.3)
+    assert pattern.energy < 0.25 * pattern.history["initial"]
+
+
+def test_same_seed_same_output(shapes):
+    a = vitrail.optimize(shapes, cell_size=7, seed=4)
+    b = vitrail.optimize(shapes, cell_size=7, seed=4)
+    c = vitrail.optimize(shapes, cell_size=7, seed=5)
+    np.testing.assert_array_equal(a.xy, b.xy)
+    np.testing.assert_array_equal(vitrail.render(a), vitrail.render(b))
+    assert not np.array_equal(a.xy, c.xy)
+
+
+def test_mean_rule_beats_paper_rule(shapes):
+    mean = vitrail.optimize(shapes, cell_size=8, color_rule="mean")
+    paper = vitrail.optimize(shapes, cell_size=8, color_rule="paper")
+    assert mean.energy < paper.energy
+
+
+def test_global_step_keeps_sites_apart_and_inside():
+    rng = np.random.default_rng(0)
+    img = rng.random((30, 30, 3)).astype(np.float32)
+    pattern = vitrail.optimize(img, cell_size=3, jitter=1.0, local_sweeps=0)
+    assert len(np.unique(pattern.xy, axis=0)) == len(pattern)
+    assert pattern.xy.min() >= 0 and pattern.xy[:, 0].max() < 30 and pattern.xy[:, 1].max() < 30
+
+
+def test_single_site_and_tiny_images():
+    one = vitrail.optimize(np.full((5, 7, 3), 0.3, np.float32), cell_size=100)
+    assert len(one) == 1
+    np.testing.assert_allclose(one.colors[0], 0.3, atol=1e-6)
+    pixel = vitrail.optimize(np.ones((1, 1), np.uint8))
+    assert len(pixel) == 1

@@ -1,0 +1,45 @@
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vitrail._voronoi import CpuBackend, brute_force_labels
+
+
+@st.composite
+def site_sets(draw, lattice=False):
+    h = draw(st.integers(1, 40))
+    w = draw(st.integers(1, 40))
+    n = draw(st.integers(1, 40))
+    step = draw(st.sampled_from([1, 2, 3, 4])) if lattice else 1
+    xs = draw(st.lists(st.integers(0, (w - 1) // step), min_size=n, max_size=n))
+    ys = draw(st.lists(st.integers(0, (h - 1) // step), min_size=n, max_size=n))
+    return np.array([[x * step, y * step] for x, y in zip(xs, ys, strict=True)]), (h, w)
+
+
+@settings(max_examples=300, deadline=None)
+@given(site_sets())
+def test_labels_equal_brute_force(case):
+    xy, shape = case
+    np.testing.assert_array_equal(CpuBackend().labels(xy, shape), brute_force_labels(xy, shape))
+
+
+@settings(max_examples=200, deadline=None)
+@given(site_sets(lattice=True))
+def test_tie_rule_on_lattices_full_of_ties(case):
+    # Sites on a coarse lattice make many pixels exactly equidistant to several sites:
+    # the lowest index must win every tie, duplicates included.
+    xy, shape = case
+    np.testing.assert_array_equal(CpuBackend().labels(xy, shape), brute_force_labels(xy, shape))
+
+
+def test_fast_labels_are_nearest_even_when_ties_differ():
+    rng = np.random.default_rng(3)
+    xy = rng.integers(0, 60, (50, 2))
+    fast = CpuBackend().labels(xy, (60, 60), exact_ties=False)
+    exact = brute_force_labels(xy, (60, 60))
+    yy, xx = np.mgrid[0:60, 0:60]
+
+    def d2(lab):
+        return (xy[lab, 0] - xx) ** 2 + (xy[lab, 1] - yy) ** 2
+
+    np.testing.assert_array_equal(d2(fast), d2(exact))
