@@ -1,0 +1,143 @@
+import numpy as np
+import pytest
+from PIL import Image
+
+from vitrail import Pattern
+from vitrail._io import read_image, write_image
+from vitrail.cli import main
+
+FAST = ["--cell-size", "8", "--global-iterations", "3", "--local-sweeps", "2", "-q"]
+
+
+@pytest.fixture
+def photo(tmp_path, shapes):
+    path = tmp_path / "in.png"
+    Image.fromarray((shapes * 255).astype(np.uint8)).save(path)
+    return path
+
+
+def test_mosaic_writes_output(tmp_path, photo):
+    out = tmp_path / "out.png"
+    assert main(["mosaic", str(photo), "-o", str(out), *FAST]) == 0
+    img = np.asarray(Image.open(out))
+    assert img.shape == (64, 64, 3)
+    assert not list(tmp_path.glob("*.part"))
+
+
+def test_sites_round_trip_through_the_cli(tmp_path, photo):
+    sites = tmp_path / "sites.json"
+    out1 = tmp_path / "a.png"
+    assert main(["mosaic", str(photo), "-o", str(out1), "--save-sites", str(sites), *FAST]) == 0
+    layout = Pattern.load(sites)
+    edited = layout.deleted(int(layout.ids[0]))
+    edited.save(sites)
+    out2 = tmp_path / "b.png"
+    assert main(["mosaic", str(photo), "-o", str(out2), "--sites", str(sites), "-q"]) == 0
+    assert out2.exists()
+
+
+def test_refuses_to_overwrite_the_input(photo, capsys):
+    before = photo.read_bytes()
+    assert main(["mosaic", str(photo), "-o", str(photo), *FAST]) == 2
+    assert "refusing to overwrite the input file" in capsys.readouterr().err
+    assert photo.read_bytes() == before
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (None, "no such file"),
+        (b"this is not an image", "not an image file"),
+        (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\x00\x00\x00\x10", "corrupt or truncated"),
+    ],
+)
+def test_bad_input_files(tmp_path, content, message, capsys):
+    src = tmp_path / "bad.png"
+    if content is not None:
+        src.write_bytes(content)
+    out = tmp_path / "out.png"
+    assert main(["mosaic", str(src), "-o", str(out), *FAST]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_truncated_png(tmp_path, photo, capsys):
+    cut = tmp_path / "cut.png"
+    cut.write_bytes(photo.read_bytes()[:200])
+    assert main(["mosaic", str(cut), "-o", str(tmp_path / "o.png"), *FAST]) == 2
+    assert "corrupt or truncated" in capsys.readouterr().err
+
+
+def test_decompression_bomb_is_refused(tmp_path, photo, capsys):
+    out = tmp_path / "out.png"
+    code = main(["mosaic", str(photo), "-o", str(out), "--max-megapixels", "0.001", *FAST])
+    assert code == 2
+    assert "more than the limit" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_bad_parameter_is_named(tmp_path, photo, capsys):
+    out = tmp_path / "out.png"
+    assert main(["mosaic", str(photo), "-o", str(out), "--cell-size", "0.1", "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "cell_size: 0.1 is outside the allowed range 2 to 2000 px" in err
+
+
+def test_unknown_output_type(tmp_path, photo, capsys):
+    assert main(["mosaic", str(photo), "-o", str(tmp_path / "out.xyz"), *FAST]) == 2
+    assert "unknown image type .xyz" in capsys.readouterr().err
+
+
+def test_interrupt_leaves_no_partial_output(tmp_path, photo, monkeypatch, capsys):
+    out = tmp_path / "out.png"
+    out.write_bytes(b"previous result")
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("vitrail._mosaic.optimize", interrupted)
+    assert main(["mosaic", str(photo), "-o", str(out), *FAST]) == 130
+    assert "interrupted; nothing was written" in capsys.readouterr().err
+    assert out.read_bytes() == b"previous result"
+    assert not list(tmp_path.glob("*.part"))
+
+
+def test_atomic_write_keeps_old_file_when_encoding_fails(tmp_path, monkeypatch):
+    out = tmp_path / "keep.png"
+    out.write_bytes(b"old")
+
+    def broken(*a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr("os.replace", broken)
+    with pytest.raises(OSError, match="disk full"):
+        write_image(out, np.zeros((4, 4, 3), np.uint8))
+    assert out.read_bytes() == b"old"
+    assert not list(tmp_path.glob("*.part"))
+
+
+@pytest.mark.parametrize("channels", [1, 2, 3, 4])
+def test_sixteen_bit_png_round_trip(tmp_path, channels):
+    rng = np.random.default_rng(0)
+    shape = (9, 7) if channels == 1 else (9, 7, channels)
+    a = rng.integers(0, 65535, shape, endpoint=True).astype(np.uint16)
+    path = tmp_path / "deep.png"
+    write_image(path, a)
+    b = read_image(path)
+    assert b.dtype == np.uint16
+    np.testing.assert_array_equal(a, b)
+
+
+def test_sixteen_bit_mosaic_keeps_bit_depth(tmp_path, shapes):
+    src = tmp_path / "deep.png"
+    write_image(src, (shapes * 65535).astype(np.uint16))
+    out = tmp_path / "deep-out.png"
+    assert main(["mosaic", str(src), "-o", str(out), *FAST]) == 0
+    assert read_image(out).dtype == np.uint16
+
+
+def test_demo(tmp_path, capsys):
+    out = tmp_path / "demo.png"
+    assert main(["demo", "-o", str(out), "--cell-size", "30", "-q"]) == 0
+    assert "bundled sample photo" in capsys.readouterr().out
+    assert Image.open(out).size == (451, 300)
