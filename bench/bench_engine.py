@@ -1,0 +1,173 @@
+"""Pattern-generation benchmark (sections 3-4): fidelity and time per stage, both colour rules.
+
+    .venv/bin/python bench/bench_engine.py            # every case, 12 Mpx included
+    .venv/bin/python bench/bench_engine.py --quick    # without the 12 Mpx case
+
+Each case runs in its own process so that its peak memory (max RSS) is its own.  PSNR is
+that of the flat Voronoi image against the input, over all colour channels.  The table is
+printed and written to bench/out/engine.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+CASES = [
+    # (image, width, height, cells); the paper's Table 1 sizes, then 12 megapixels.
+    ("shapes", 256, 256, 341),
+    ("astronaut", 256, 256, 341),
+    ("coffee", 256, 256, 341),
+    ("path", 256, 256, 341),
+    ("shapes", 512, 512, 1278),
+    ("astronaut", 512, 512, 1278),
+    ("coffee", 512, 512, 1278),
+    ("path", 512, 512, 1278),
+    ("ladybird", 512, 512, 1278),
+    ("path", 4380, 2740, 30000),
+]
+RULES = ("paper", "mean")
+
+
+def synthetic(width: int, height: int) -> np.ndarray:
+    sys.path.insert(0, str(HERE.parent / "tests"))
+    from conftest import flat_shapes
+
+    return (flat_shapes(height, width) * 255).astype(np.uint8)
+
+
+def run_case(name: str, width: int, height: int, cells: int, rule: str) -> dict:
+    import photos
+    from vitrail import Params
+    from vitrail._optimize import generate
+    from vitrail._pixels import to_working
+    from vitrail._progress import Reporter
+    from vitrail._voronoi import CpuBackend
+
+    img = (
+        synthetic(width, height)
+        if name == "shapes"
+        else photos.fit(photos.load(name), width, height)
+    )
+    color, alpha, _ = to_working(img)
+    params = Params(cells=cells, color_rule=rule)
+    t0 = time.perf_counter()
+    pattern = generate(color, alpha, params, CpuBackend(), Reporter(None))
+    total = time.perf_counter() - t0
+    h = pattern.history
+    values = color.size
+
+    def psnr(e: float) -> float:
+        return 10 * np.log10(values / e)
+
+    return {
+        "image": name,
+        "size": f"{width}x{height}",
+        "rule": rule,
+        "cells": h["cells"],
+        "psnr_initial": psnr(h["initial"]),
+        "psnr_global": psnr(h["global"]),
+        "psnr_local": psnr(h["local"]),
+        "t_initial": h["time_initial"],
+        "t_global": h["time_global"],
+        "t_local": h["time_local"],
+        "t_total": total,
+        "global_iterations": h["global_iterations"],
+        "local_sweeps": h["local_sweeps"],
+        "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    }
+
+
+def table(rows: list[dict]) -> str:
+    head = (
+        "| image | size | rule | cells | PSNR lattice | PSNR global | PSNR local | "
+        "t global (iters) | t local (sweeps) | t total | peak MB |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|\n"
+    )
+    body = "".join(
+        f"| {r['image']} | {r['size']} | {r['rule']} | {r['cells']} | {r['psnr_initial']:.2f} | "
+        f"{r['psnr_global']:.2f} | {r['psnr_local']:.2f} | {r['t_global']:.2f} s "
+        f"({r['global_iterations']}) | {r['t_local']:.2f} s ({r['local_sweeps']}) | "
+        f"{r['t_total']:.2f} s | {r['peak_mb']:.0f} |\n"
+        for r in rows
+    )
+    return head + body
+
+
+def summary(rows: list[dict]) -> str:
+    photo_rows = [r for r in rows if r["image"] != "shapes"]
+    paper = [r for r in photo_rows if r["rule"] == "paper"]
+    lines = []
+    if paper:
+        local_gain = np.mean([r["psnr_local"] - r["psnr_global"] for r in paper])
+        total_gain = np.mean([r["psnr_local"] - r["psnr_initial"] for r in paper])
+        lines.append(
+            f"- paper rule, photos: local step adds {local_gain:.2f} dB over the global "
+            f"step; global + local add {total_gain:.2f} dB over the lattice"
+        )
+    pairs = {}
+    for r in rows:
+        pairs.setdefault((r["image"], r["size"]), {})[r["rule"]] = r
+    gains = [
+        p["mean"]["psnr_local"] - p["paper"]["psnr_local"]
+        for p in pairs.values()
+        if "mean" in p and "paper" in p
+    ]
+    if gains:
+        lines.append(
+            f"- mean rule beats paper rule by {np.mean(gains):.2f} dB on average "
+            f"(all images, same cells)"
+        )
+    for r in rows:
+        if r["size"] == "512x512" and r["rule"] == "mean":
+            lines.append(
+                f"- 512x512 {r['image']} (mean): global + local "
+                f"{r['t_global'] + r['t_local']:.2f} s"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="skip the 12-megapixel case")
+    ap.add_argument("--case", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.case:  # child process: one case, JSON on stdout
+        name, w, h, cells, rule = json.loads(args.case)
+        print(json.dumps(run_case(name, w, h, cells, rule)))
+        return
+    rows = []
+    for name, w, h, cells in CASES:
+        if args.quick and w * h > 4_000_000:
+            continue
+        for rule in RULES:
+            out = subprocess.run(
+                [sys.executable, __file__, "--case", json.dumps([name, w, h, cells, rule])],
+                check=True,
+                capture_output=True,
+                text=True,
+            ).stdout
+            rows.append(json.loads(out.strip().splitlines()[-1]))
+            r = rows[-1]
+            print(
+                f"{name} {r['size']} {rule}: {r['psnr_local']:.2f} dB, {r['t_total']:.2f} s",
+                file=sys.stderr,
+            )
+    text = table(rows) + "\n" + summary(rows)
+    print(text)
+    (HERE / "out").mkdir(exist_ok=True)
+    (HERE / "out" / "engine.md").write_text(text)
+
+
+if __name__ == "__main__":
+    main()
