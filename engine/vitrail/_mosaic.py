@@ -8,6 +8,7 @@ from . import _optimize
 from ._pattern import Pattern
 from ._pixels import ImageError, from_working, to_working
 from ._progress import ProgressCallback, Reporter
+from ._render import render_mosaic
 from ._schema import Params
 from ._voronoi import CpuBackend
 
@@ -100,17 +101,20 @@ def render(
     like: np.ndarray | None = None,
     **overrides,
 ) -> np.ndarray:
-    """Render the mosaic of ``pattern``.
+    """Render the mosaic of ``pattern`` with lead lines and glass (section 5).
 
-    Returns float32 ``(H, W, C[+1])`` in [0, 1], or, when ``like`` (the input image) is
-    given, an array in ``like``'s dtype and channel layout.
+    The effect parameters (``lead_width``, ``lead_contrast``, ``lead_color``,
+    ``border_lead``, ``glass_variation``, ``seed``) and the size (``output_scale`` times
+    the input's) come from ``params``, default ``pattern.params``, and ``overrides``.
+
+    Returns float32 ``(H_out, W_out, C[+1])`` in [0, 1], or, when ``like`` (the input image)
+    is given, an array in ``like``'s dtype and channel layout.
     """
     p = _params(params if params is not None else pattern.params, overrides)
-    color, alpha = flat_image(pattern)
+    color, alpha = render_mosaic(pattern, p, p.output_scale)
     if like is not None:
         _, _, layout = to_working(like[:1, :1] if like.ndim >= 2 else like)
         return from_working(color, alpha, layout)
-    del p
     return color if alpha is None else np.concatenate([color, alpha[..., None]], axis=2)
 
 

@@ -37,6 +37,8 @@ it lies in, so transparent parts of the image stay transparent.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ._diagram import Diagram, clip_convex, voronoi_diagram
@@ -146,7 +148,7 @@ def render_mosaic(
     colors = pattern.colors.astype(np.float64)
     corner = None
     if p.glass_variation > 0:
-        noise = _corner_noise(pattern.ids, d.across, d.counts, p.seed)
+        noise = _corner_noise(d, pattern.ids, p.seed)
         corner = np.clip(colors[:, None, :] + p.glass_variation * noise[..., None], 0.0, 1.0)
     spans = frame.spans(corner)
     half = _half_widths(d, colors, p, frame.mean_scale)
@@ -195,26 +197,31 @@ def render_labels(
 # --- the per-frame machinery -------------------------------------------------------------
 
 
+@dataclass
 class _Spans:
-    """Scan-converted cell polygons: one span per (cell, row), sorted by row then x."""
-
-    def __init__(self, **arrays: np.ndarray) -> None:
-        self.__dict__.update(arrays)
+    """Scan-converted cell polygons: one span per (cell, row), sorted by row, then x."""
 
     cell: np.ndarray  # (S,) int64
     row: np.ndarray  # (S,) int64
-    xl: np.ndarray  # (S,) float64, continuous ends of the span (output px)
+    xl: np.ndarray  # (S,) float64: continuous ends of the span, output px
     xr: np.ndarray
-    first: np.ndarray  # (S,) int64, first pixel column
-    count: np.ndarray  # (S,) int64, pixels in the span; they sum to W_out per row
-    slot: np.ndarray  # (S,) int64, (cell, row) slot of the scan conversion
-    a: np.ndarray | None  # (S, C) float32: Gouraud colour = a + b * x along the span
+    first: np.ndarray  # (S,) int64: first pixel column; the pixels of a row sum to W_out
+    count: np.ndarray  # (S,) int64
+    slot: np.ndarray  # (S,) int64: the span's (cell, row) slot in the scan conversion
+    a: np.ndarray | None  # (S, C) float32: Gouraud colour a + b * x along the span
     b: np.ndarray | None
+    offset: np.ndarray  # (N,) first slot of each cell
+    r0: np.ndarray  # (N,) first row of each cell
+    rows: np.ndarray  # (N,) rows of each cell
 
 
+@dataclass
 class _Ties:
-    def __init__(self, pixel: np.ndarray, cell: np.ndarray, color: np.ndarray) -> None:
-        self.pixel, self.cell, self.color = pixel, cell, color
+    """Pixels settled by the tie rule: flat index, cell, and glass colour there."""
+
+    pixel: np.ndarray
+    cell: np.ndarray
+    color: np.ndarray
 
 
 class _Frame:
@@ -394,14 +401,24 @@ class _Frame:
         return (c0 + (c1 - c0) * u[rows, t][:, None]).astype(np.float32)
 
     # -- lead ----------------------------------------------------------------------------
+    def edge_lines(self) -> tuple[np.ndarray, np.ndarray]:
+        """Inward unit normals ``(N, V, 2)`` and offsets ``(N, V)`` of the cell edges.
+
+        The distance of a point p from edge t of cell i, positive inside, is
+        ``normal[i, t] . p - offset[i, t]`` (output pixels).
+        """
+        v = self.vertices
+        e = np.take_along_axis(v, self.nxt[..., None], axis=1) - v
+        length = np.hypot(e[..., 0], e[..., 1])
+        # Positive orientation: the inside is on the left of each edge.
+        inward = np.stack([-e[..., 1], e[..., 0]], axis=2)
+        inward /= np.where(length > 0, length, 1.0)[..., None]
+        return inward, (inward * v).sum(axis=2)
+
     def glass_runs(self, spans: _Spans, half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per span, the columns [g0, g1) that no lead reaches (pure glass)."""
-        v, valid, nxt = self.vertices, self.valid, self.nxt
-        e = np.take_along_axis(v, nxt[..., None], axis=1) - v
-        length = np.hypot(e[..., 0], e[..., 1])
-        inward = (
-            np.stack([-e[..., 1], e[..., 0]], axis=2) / np.where(length > 0, length, 1)[..., None]
-        )
+        v, valid = self.vertices, self.valid
+        inward, line_offset = self.edge_lines()
         # Inset each edge by its half-width plus half a pixel (the anti-aliasing margin).
         inset = np.where(half > 0, half + 0.5, 0.0)
         inset_v, inset_a, inset_c = v, self.diagram.across, self.counts.copy()
@@ -410,7 +427,7 @@ class _Frame:
             if len(rows) == 0:
                 continue
             nrm = inward[rows, t]
-            off = (nrm * v[rows, t]).sum(axis=1) + inset[rows, t]
+            off = line_offset[rows, t] + inset[rows, t]
             inset_v, inset_a, inset_c = clip_convex(
                 inset_v, inset_a, inset_c, rows, -nrm, -off, np.zeros(len(rows), np.int64)
             )
@@ -441,9 +458,6 @@ class _Frame:
         g1 = np.where(has, np.ceil(np.where(has, gr_s, 0) - 0.5), end)
         g0 = np.clip(g0, f, end).astype(np.int64)
         g1 = np.clip(g1, g0, end).astype(np.int64)
-        # Line of each edge in output pixels: distance d = nx * x + ny * y - c, >= 0 inside.
-        c = (inward * v).sum(axis=2)
-        self.lines = (inward[..., 0], inward[..., 1], c)
         return g0, g1
 
     def draw_band(
@@ -496,7 +510,8 @@ class _Frame:
         keep = length > 0
         start, length, pcell, prow = start[keep], length[keep], pcell[keep], prow[keep]
         k_all = self.counts[pcell]
-        nx, ny, cc = self.lines
+        inward, cc = self.edge_lines()
+        nx, ny = inward[..., 0], inward[..., 1]
         for k in np.unique(k_all):
             sel = k_all == k
             st, ln, ce = start[sel], length[sel], pcell[sel]
@@ -602,14 +617,20 @@ def _mix(z: np.ndarray) -> np.ndarray:
     return z ^ (z >> np.uint64(31))
 
 
-def _corner_noise(ids, across, counts, seed) -> np.ndarray:
-    """``(N, V)`` seeded random values in [-1, 1), one per cell corner.
+def _corner_noise(diagram: Diagram, ids: np.ndarray, seed: int) -> np.ndarray:
+    """``(N, V)`` seeded random values in [-1, 1], one per cell corner.
 
     Corner t of cell i lies between its edges t - 1 and t; its value hashes the seed, the
     site ID of i and the IDs of the cells (or border sides) across those two edges.
+    Corners much closer together than the cell is wide (the ends of a very short edge)
+    are pulled towards a common value, so Gouraud shading has no steep ramp between them;
+    the weights change smoothly with the geometry, so moving sites never makes glass
+    flicker.
     """
+    across, counts = diagram.across, diagram.counts
     n, cap = across.shape
     t = np.arange(cap)[None, :]
+    valid = t < counts[:, None]
     prev = np.where(t == 0, counts[:, None] - 1, t - 1)
     before = np.take_along_axis(across, prev, axis=1)
 
@@ -623,5 +644,10 @@ def _corner_noise(ids, across, counts, seed) -> np.ndarray:
         z = _mix(z ^ ids.astype(np.uint64)[:, None])
         z = _mix(z ^ identity(before))
         z = _mix(z ^ identity(across))
-    u = (z >> np.uint64(11)).astype(np.float64) * (1.0 / (1 << 53))
-    return 2.0 * u - 1.0
+    u = 2.0 * ((z >> np.uint64(11)).astype(np.float64) * (1.0 / (1 << 53))) - 1.0
+    # Gaussian weights over the corner distances, on a quarter of the cell's size.
+    v = diagram.vertices
+    scale2 = (0.25**2) * np.maximum(diagram.areas(), 1e-12)
+    d2 = ((v[:, :, None, :] - v[:, None, :, :]) ** 2).sum(axis=3)
+    weight = np.exp(-d2 / scale2[:, None, None]) * valid[:, None, :]
+    return (weight * u[:, None, :]).sum(axis=2) / weight.sum(axis=2)
