@@ -152,28 +152,20 @@ def render_mosaic(
         corner = np.clip(colors[:, None, :] + p.glass_variation * noise[..., None], 0.0, 1.0)
     spans = frame.spans(corner)
     half = _half_widths(d, colors, p, frame.mean_scale)
-    lead = lead_color_value(p, colors.shape[1]).astype(np.float32)
-    glass_runs = frame.glass_runs(spans, half) if np.any(half > 0) else None
-    ties = frame.ties(spans, corner, colors)
+    plan = _Plan(
+        spans=spans,
+        ties=frame.ties(spans, corner, colors),
+        shaded=corner is not None,
+        half=half,
+        glass_runs=frame.glass_runs(spans, half) if np.any(half > 0) else None,
+        lead=lead_color_value(p, colors.shape[1]).astype(np.float32),
+    )
     h_out, w_out = frame.out_shape
     out = np.empty((h_out, w_out, colors.shape[1]), np.float32)
     alpha_out = None if pattern.alpha is None else np.empty((h_out, w_out), np.float32)
     band = max(1, _BAND_PIXELS // w_out)
     for r0 in range(0, h_out, band):
-        r1 = min(r0 + band, h_out)
-        frame.draw_band(
-            r0,
-            r1,
-            spans,
-            pattern,
-            corner is not None,
-            ties,
-            glass_runs,
-            half,
-            lead,
-            out,
-            alpha_out,
-        )
+        frame.draw_band(r0, min(r0 + band, h_out), plan, out, alpha_out)
     return out, alpha_out
 
 
@@ -222,6 +214,18 @@ class _Ties:
     pixel: np.ndarray
     cell: np.ndarray
     color: np.ndarray
+
+
+@dataclass
+class _Plan:
+    """What a frame's bands are drawn from."""
+
+    spans: _Spans
+    ties: _Ties
+    shaded: bool  # Gouraud glass (spans.a, spans.b) rather than flat cell colours
+    half: np.ndarray  # (N, V) lead half-width of each cell edge, output px
+    glass_runs: tuple[np.ndarray, np.ndarray] | None  # per span, no-lead columns [g0, g1)
+    lead: np.ndarray  # (C,) float32 lead colour
 
 
 class _Frame:
@@ -460,17 +464,16 @@ class _Frame:
         g1 = np.clip(g1, g0, end).astype(np.int64)
         return g0, g1
 
-    def draw_band(
-        self, r0, r1, spans, pattern, shaded, ties, glass_runs, half, lead, out, alpha_out
-    ) -> None:
-        """Draw output rows [r0, r1)."""
+    def draw_band(self, r0: int, r1: int, plan: _Plan, out, alpha_out) -> None:
+        """Draw output rows [r0, r1) into ``out`` and ``alpha_out``."""
+        pattern, spans, ties = self.pattern, plan.spans, plan.ties
         w_out = self.out_shape[1]
         s0, s1 = np.searchsorted(spans.row, [r0, r1])
         cell = spans.cell[s0:s1]
         count = spans.count[s0:s1]
         rows = r1 - r0
         c = pattern.colors.shape[1]
-        if shaded:
+        if plan.shaded:
             glass = np.repeat(spans.a[s0:s1], count, axis=0).reshape(rows, w_out, c)
             slope = np.repeat(spans.b[s0:s1], count, axis=0).reshape(rows, w_out, c)
             xs = (np.arange(w_out, dtype=np.float32) + np.float32(0.5))[None, :, None]
@@ -485,8 +488,8 @@ class _Frame:
         tie_pix = ties.pixel[t0:t1] - base
         if len(tie_pix):
             glass[tie_pix] = ties.color[t0:t1]
-        if glass_runs is not None:
-            self._draw_lead(s0, s1, r0, spans, glass_runs, half, lead, glass)
+        if plan.glass_runs is not None:
+            self._draw_lead(s0, s1, r0, plan, glass)
         out[r0:r1] = glass.reshape(rows, w_out, c)
         if alpha_out is not None:
             alpha = np.repeat(pattern.alpha[cell], count)
@@ -494,9 +497,11 @@ class _Frame:
                 alpha[tie_pix] = pattern.alpha[ties.cell[t0:t1]]
             alpha_out[r0:r1] = alpha.reshape(rows, w_out)
 
-    def _draw_lead(self, s0, s1, r0, spans, glass_runs, half, lead, glass) -> None:
+    def _draw_lead(self, s0: int, s1: int, r0: int, plan: _Plan, glass: np.ndarray) -> None:
+        """Blend the lead into ``glass`` (band rows from r0, spans [s0, s1)), in place."""
+        spans, half, lead = plan.spans, plan.half, plan.lead
         w_out = self.out_shape[1]
-        g0, g1 = glass_runs[0][s0:s1], glass_runs[1][s0:s1]
+        g0, g1 = plan.glass_runs[0][s0:s1], plan.glass_runs[1][s0:s1]
         f = spans.first[s0:s1]
         end = f + spans.count[s0:s1]
         row = spans.row[s0:s1]
