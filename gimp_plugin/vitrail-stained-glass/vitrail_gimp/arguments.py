@@ -1,0 +1,259 @@
+"""The filter's GIMP arguments, generated from the engine's parameter schema.
+
+Every engine parameter becomes one GIMP argument with a kebab-case name (``cell_size`` ->
+``cell-size``), the same default and the hard range as GIMP's min/max; choices keep their
+stable nicks.  The few options that only make sense inside GIMP (where the result goes,
+density from a channel, sites as a path, layout files) are declared here too, after the
+engine's.  Declarations are plain data (:class:`Argument`) so they can be checked without
+GIMP; :func:`declare` turns them into ``Gimp.Procedure.add_*_argument`` calls.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = [
+    "Argument",
+    "HOST_ARGUMENTS",
+    "REFINE_ARGUMENTS",
+    "argument_name",
+    "declare",
+    "engine_arguments",
+    "engine_values",
+    "host_values",
+    "reader",
+    "restore_color_defaults",
+]
+
+# GIMP's int arguments are gint; doubles are C doubles.
+_INT_RANGE = (-(2**31), 2**31 - 1)
+_DOUBLE_RANGE = (-1.0e300, 1.0e300)
+
+
+@dataclass(frozen=True)
+class Argument:
+    """One GIMP argument.  ``kind`` is an engine kind (int, float, bool, choice, color) or one
+    of GIMP's own (channel, path, file-open, file-save).  ``choices`` holds (nick, label, help).
+    ``engine_name`` is the schema name for engine parameters, "" for GIMP-only options."""
+
+    name: str
+    kind: str
+    label: str
+    help: str
+    default: Any = None
+    minimum: float | None = None
+    maximum: float | None = None
+    soft_minimum: float | None = None
+    soft_maximum: float | None = None
+    choices: tuple[tuple[str, str, str], ...] = ()
+    group: str = "pattern"
+    engine_name: str = ""
+
+
+def argument_name(param_name: str) -> str:
+    """GIMP uses kebab-case argument names: ``cell_size`` -> ``cell-size``."""
+    return param_name.replace("_", "-")
+
+
+def engine_arguments(schema) -> tuple[Argument, ...]:
+    """One :class:`Argument` per engine parameter, in schema order."""
+    args = []
+    for p in schema:
+        label = f"{p.label} ({p.unit})" if p.unit else p.label
+        args.append(
+            Argument(
+                name=argument_name(p.name),
+                kind=p.kind,
+                label=label,
+                help=p.help,
+                default=p.default,
+                minimum=p.minimum,
+                maximum=p.maximum,
+                soft_minimum=p.soft_minimum,
+                soft_maximum=p.soft_maximum,
+                choices=tuple((c.nick, c.label, c.help) for c in p.choices),
+                group=p.group,
+                engine_name=p.name,
+            )
+        )
+    return tuple(args)
+
+
+#: Options of the filter that only exist in GIMP.
+HOST_ARGUMENTS: tuple[Argument, ...] = (
+    Argument(
+        "output", "choice", "Result",
+        "Where the mosaic goes.", "replace",
+        choices=(
+            ("replace", "On the layer", "Replace the layer's pixels (inside the selection)."),
+            ("new-layer", "On a new layer above",
+             "Keep the layer and put the mosaic on a copy above it."),
+            ("new-image", "In a new image",
+             "Open the mosaic as a new image; needed when Output scale is not 1."),
+        ),
+        group="output",
+    ),
+    Argument(
+        "density-source", "choice", "Smaller cells from",
+        "A grey map of where cells should be smaller (section 4.1): white means cells "
+        "Density strength times smaller, black means the normal size.", "none",
+        choices=(
+            ("none", "Nothing", "Cells have the same size everywhere."),
+            ("selection", "The selection",
+             "Cells are smaller where the selection is; the whole layer is processed."),
+            ("channel", "A channel", "Cells are smaller where the chosen channel is white."),
+        ),
+        group="output",
+    ),
+    Argument(
+        "density-channel", "channel", "Density channel",
+        "The channel used when Smaller cells from is A channel.", group="output",
+    ),
+    Argument(
+        "sites-path", "bool", "Output sites as a path",
+        "Also add a path with one anchor per site. Move, add or delete anchors, then run "
+        "Filters > Artistic > Refine Stained Glass from Path.", False, group="output",
+    ),
+    Argument(
+        "load-sites", "file-open", "Load sites from",
+        "Use the sites of a saved layout (.json) instead of optimising; the layout must "
+        "have been made for a region of the same size.", group="output",
+    ),
+    Argument(
+        "save-sites", "file-save", "Save sites to",
+        "Also save the final sites as a layout (.json) for later runs or other hosts.",
+        group="output",
+    ),
+)
+
+#: Options of "Refine Stained Glass from Path" (the engine parameters come from the sites).
+REFINE_ARGUMENTS: tuple[Argument, ...] = (
+    Argument(
+        "path", "path", "Sites path",
+        "The sites path to refine; by default the selected path, or else the newest "
+        "sites path of the image.", group="output",
+    ),
+    HOST_ARGUMENTS[0],
+    Argument(
+        "load-sites", "file-open", "Load sites from",
+        "Refine the sites of a saved layout (.json) instead of a path.", group="output",
+    ),
+    HOST_ARGUMENTS[5],
+)
+
+
+def check_names(arguments) -> None:
+    """Argument names must be unique: a schema parameter may never shadow a GIMP option."""
+    seen: set[str] = set()
+    reserved = {"run-mode", "image", "drawables"}
+    for a in arguments:
+        if a.name in seen or a.name in reserved:
+            raise ValueError(f"GIMP argument name {a.name!r} is used twice; rename one")
+        seen.add(a.name)
+
+
+def engine_values(arguments, get) -> dict[str, Any]:
+    """The engine's ``Params`` keywords from GIMP values; ``get(name)`` reads one argument
+    (colours must already be ``#rrggbb``)."""
+    return {a.engine_name: get(a.name) for a in arguments if a.engine_name}
+
+
+def host_values(arguments, get) -> dict[str, Any]:
+    """The GIMP-only options, keyed by their snake_case names."""
+    return {a.name.replace("-", "_"): get(a.name) for a in arguments if not a.engine_name}
+
+
+# --- talking to GIMP (only from here down) ---------------------------------------------
+
+
+def declare(procedure, arguments) -> None:
+    """Add ``arguments`` to a ``Gimp.Procedure``."""
+    import gi
+
+    gi.require_version("Gimp", "3.0")
+    gi.require_version("Gegl", "0.4")
+    from gi.repository import Gegl, Gimp, GObject
+
+    check_names(arguments)
+    # Colour defaults are Gegl colours, and GIMP registers plug-ins before it starts GEGL
+    # in them (babl_fatal "you must call babl_init first" otherwise).
+    Gegl.init(None)
+    flags = GObject.ParamFlags.READWRITE
+    for a in arguments:
+        if a.kind == "int":
+            lo = int(a.minimum) if a.minimum is not None else _INT_RANGE[0]
+            hi = int(a.maximum) if a.maximum is not None else _INT_RANGE[1]
+            procedure.add_int_argument(a.name, a.label, a.help, lo, hi, int(a.default), flags)
+        elif a.kind == "float":
+            lo = float(a.minimum) if a.minimum is not None else _DOUBLE_RANGE[0]
+            hi = float(a.maximum) if a.maximum is not None else _DOUBLE_RANGE[1]
+            procedure.add_double_argument(
+                a.name, a.label, a.help, lo, hi, float(a.default), flags
+            )
+        elif a.kind == "bool":
+            procedure.add_boolean_argument(a.name, a.label, a.help, bool(a.default), flags)
+        elif a.kind == "choice":
+            choice = Gimp.Choice.new()
+            for i, (nick, label, help_) in enumerate(a.choices):
+                choice.add(nick, i, label, help_)
+            procedure.add_choice_argument(a.name, a.label, a.help, choice, a.default, flags)
+        elif a.kind == "color":
+            procedure.add_color_argument(
+                a.name, a.label, a.help, False, Gegl.Color.new(a.default), flags
+            )
+        elif a.kind == "channel":
+            procedure.add_channel_argument(a.name, a.label, a.help, True, flags)
+        elif a.kind == "path":
+            procedure.add_path_argument(a.name, a.label, a.help, True, flags)
+        elif a.kind in ("file-open", "file-save"):
+            action = Gimp.FileChooserAction.OPEN if a.kind == "file-open" else (
+                Gimp.FileChooserAction.SAVE
+            )
+            procedure.add_file_argument(a.name, a.label, a.help, action, True, None, flags)
+        else:
+            raise ValueError(f"argument {a.name!r} has unknown kind {a.kind!r}")
+
+
+def restore_color_defaults(config, arguments) -> None:
+    """Put the schema's default into colour arguments that arrived unset.
+
+    GIMP 3.0.4 loses the default of a colour argument between processes: callers (the core,
+    scripts) see transparent black, for GIMP's own foggify.py too.  These arguments are
+    declared without alpha, so a colour of alpha 0 cannot be a user's choice; it means "not
+    given".  Called before the dialog, so the dialog shows the real default too.
+    """
+    import gi
+
+    gi.require_version("Gegl", "0.4")
+    from gi.repository import Gegl
+
+    for a in arguments:
+        if a.kind == "color":
+            value = config.get_property(a.name)
+            if value is None or value.get_rgba()[3] == 0.0:
+                config.set_property(a.name, Gegl.Color.new(a.default))
+
+
+def reader(config, arguments):
+    """``get(name)`` over a ``Gimp.ProcedureConfig`` that returns plain Python values:
+    colours as ``#rrggbb`` (sRGB, as the engine expects), files as paths or None."""
+    import gi
+
+    gi.require_version("Babl", "0.1")
+    from gi.repository import Babl
+
+    kinds = {a.name: a.kind for a in arguments}
+
+    def get(name: str):
+        value = config.get_property(name)
+        kind = kinds[name]
+        if kind == "color":
+            # Gegl colours are stored linear; ask for 8-bit sRGB, which is what #rrggbb is.
+            data = bytes(value.get_bytes(Babl.format("R'G'B' u8")).get_data())
+            return "#" + data[:3].hex()
+        if kind in ("file-open", "file-save"):
+            return value.get_path() if value is not None else None
+        return value
+
+    return get

@@ -1,0 +1,94 @@
+#!/bin/sh
+# Build, once, a Debian 13 "trixie" root holding GIMP 3.0 and python3-numpy/scipy, so the
+# GIMP tests run real GIMP 3 on a Debian 12 host without touching the host's packages.
+#
+#   tests/gimp/build-root.sh            # prints the root's path when it is ready
+#
+# The root is cached outside the clone ($VITRAIL_CACHE, default /var/cache/vitrail) so CI and
+# later runs reuse it; it is rebuilt only when missing.  It is built under a temporary name
+# and renamed when complete, so an interrupted build is never mistaken for a good root.
+# Needs root (debootstrap, chroot).  See ../../../shared/notes/gimp3.md for the recipe.
+set -eu
+
+CACHE=${VITRAIL_CACHE:-/var/cache/vitrail}
+ROOT=${VITRAIL_GIMP_ROOT:-$CACHE/gimp-root}
+# gimp pulls in the GI typelibs and python3-gi.  xvfb, xauth and xdotool let the tests run
+# GIMP's GUI on a virtual display: the only way to press Undo (no PDB procedure does it)
+# and to open the plug-in's dialog.
+PACKAGES="gimp python3-numpy python3-scipy xvfb xauth xdotool"
+STAMP=.vitrail-gimp-root
+
+# The stamp lists the packages the root holds; a root made with fewer gets the rest.
+has_all() {
+    [ -f "$ROOT/$STAMP" ] || return 1
+    for p in $PACKAGES; do
+        grep -qx "$p" "$ROOT/$STAMP" || return 1
+    done
+}
+if has_all; then
+    echo "$ROOT"
+    exit 0
+fi
+if [ "$(id -u)" != 0 ]; then
+    echo "build-root.sh: building the GIMP 3 test root needs root (debootstrap, chroot)" >&2
+    exit 1
+fi
+
+# Use the Debian mirror apt already uses here (trixie is served by the same mirror).
+mirror=${VITRAIL_DEBIAN_MIRROR:-}
+if [ -z "$mirror" ]; then
+    mirror=$(cat /etc/apt/sources.list /etc/apt/sources.list.d/*.list \
+                 /etc/apt/sources.list.d/*.sources 2>/dev/null \
+             | grep -o 'https\?://[^ ]*/debian/\?\( \|$\)' | sed 's: *$::; s:/$::' | head -n 1)
+fi
+mirror=${mirror:-http://deb.debian.org/debian}
+
+mkdir -p "$(dirname "$ROOT")"
+exec 9>"$ROOT.lock"
+if ! flock -n 9; then
+    echo "build-root.sh: another build of $ROOT is running; waiting for it" >&2
+    flock 9
+    has_all && { echo "$ROOT"; exit 0; }
+fi
+
+apt_in() {  # apt_in DIR: install $PACKAGES inside the root DIR
+    mount -t proc proc "$1/proc"
+    chroot "$1" env -i HOME=/root LANG=C.UTF-8 PATH=/usr/sbin:/usr/bin:/sbin:/bin \
+        DEBIAN_FRONTEND=noninteractive sh -c \
+        "apt-get update && apt-get install -y --no-install-recommends $PACKAGES && apt-get clean" >&2
+    umount "$1/proc"
+}
+
+if [ -f "$ROOT/$STAMP" ]; then
+    echo "build-root.sh: adding packages to $ROOT" >&2
+    trap 'umount "$ROOT/proc" 2>/dev/null || true' EXIT INT TERM
+    cp /etc/resolv.conf "$ROOT/etc/resolv.conf"
+    apt_in "$ROOT"
+    echo $PACKAGES | tr ' ' '\n' > "$ROOT/$STAMP"
+    echo "$ROOT"
+    exit 0
+fi
+
+command -v debootstrap >/dev/null 2>&1 || {
+    echo "build-root.sh: installing debootstrap on the host" >&2
+    apt-get install -y debootstrap >&2
+}
+
+work="$ROOT.part"
+cleanup() {
+    umount "$work/proc" 2>/dev/null || true
+}
+trap cleanup EXIT INT TERM
+cleanup
+rm -rf "$work"
+
+echo "build-root.sh: debootstrap trixie from $mirror into $work" >&2
+debootstrap --variant=minbase trixie "$work" "$mirror" >&2
+echo "deb $mirror trixie main" > "$work/etc/apt/sources.list"
+cp /etc/resolv.conf "$work/etc/resolv.conf"
+apt_in "$work"
+chroot "$work" gimp-console-3.0 --version >&2
+echo $PACKAGES | tr ' ' '\n' > "$work/$STAMP"
+rm -rf "$ROOT"
+mv "$work" "$ROOT"
+echo "$ROOT"

@@ -1,0 +1,131 @@
+"""Run real GIMP 3 inside the Debian 13 root that build-root.sh makes.
+
+The plug-in is built and installed exactly as a user would do it (packaging/gimp/build.py,
+then the bundle's own install.sh, run inside the root with a throw-away GIMP3_DIRECTORY),
+then ``gimp-console-3.0`` runs a batch script.  Used by test_gimp.py, and by hand:
+
+    python tests/gimp/gimproot.py [--big 4000x3000] [--checks a,b]   # prints the results
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parents[1]
+STAMP = ".vitrail-gimp-root"
+PLUGIN = "vitrail-stained-glass"
+
+
+def root_from_env() -> Path | None:
+    """The built root named by $VITRAIL_GIMP_ROOT, or None when unset or not built."""
+    value = os.environ.get("VITRAIL_GIMP_ROOT")
+    if not value:
+        return None
+    root = Path(value)
+    return root if (root / STAMP).is_file() else None
+
+
+class Session:
+    """A work folder inside the root (its /tmp) with the bundle and a fresh GIMP profile."""
+
+    def __init__(self, root: Path):
+        self.root = root
+        (root / "tmp").mkdir(exist_ok=True)
+        self.host_dir = Path(tempfile.mkdtemp(prefix="vitrail-gimp-", dir=root / "tmp"))
+        self.dir = "/" + str(self.host_dir.relative_to(root))  # the same folder, seen inside
+
+    def inside(self, *parts: str) -> str:
+        return "/".join([self.dir, *parts])
+
+    def chroot(self, argv, env=None, timeout=600, **kw):
+        environment = {"HOME": "/root", "LANG": "C.UTF-8", "PATH": "/usr/bin:/bin"}
+        environment.update(env or {})
+        cmd = ["chroot", str(self.root), "env", "-i"]
+        cmd += [f"{k}={v}" for k, v in environment.items()] + list(argv)
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, **kw)
+
+    def install(self, profile: str = "profile") -> str:
+        """Build the bundle, install it into ``profile``; returns the installed folder."""
+        bundle = self.host_dir / "bundle"
+        subprocess.run([sys.executable, str(REPO / "packaging" / "gimp" / "build.py"),
+                        "--out", str(bundle)], check=True, capture_output=True)
+        done = self.chroot(["sh", self.inside("bundle", "install.sh")],
+                           env={"GIMP3_DIRECTORY": self.inside(profile)})
+        if done.returncode != 0:
+            raise RuntimeError(f"install.sh failed:\n{done.stdout}\n{done.stderr}")
+        return self.inside(profile, "plug-ins", PLUGIN)
+
+    def batch(self, script: Path, profile: str = "profile", env=None, timeout=600):
+        """Run ``script`` in gimp-console's Python batch interpreter; returns the process
+        (exit status 0 when the script ran, 64 when it raised)."""
+        shutil.copy(script, self.host_dir / script.name)
+        out = self.host_dir / "out"
+        out.mkdir(exist_ok=True)
+        environment = {
+            "GIMP3_DIRECTORY": self.inside(profile),
+            "VITRAIL_TEST_OUT": self.inside("out"),
+            "VITRAIL_PLUGIN_DIR": self.inside(profile, "plug-ins", PLUGIN),
+        }
+        environment.update(env or {})
+        code = f'exec(open("{self.inside(script.name)}").read())'
+        return self.chroot(
+            ["gimp-console-3.0", "-i", "--batch-interpreter=python-fu-eval", "-b", code,
+             "--quit"], env=environment, timeout=timeout,
+        )
+
+    def results(self) -> dict:
+        path = self.host_dir / "out" / "results.json"
+        return json.loads(path.read_text()) if path.exists() else {}
+
+    def close(self) -> None:
+        shutil.rmtree(self.host_dir, ignore_errors=True)
+
+
+def hide_numpy(session: Session) -> str:
+    """A folder that, first on PYTHONPATH, makes ``import numpy`` fail as if not installed."""
+    fake = session.host_dir / "no-numpy" / "numpy"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text(
+        "raise ImportError(\"No module named 'numpy' (hidden by vitrail's GIMP test)\", "
+        "name='numpy')\n"
+    )
+    return session.inside("no-numpy")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description="run tests/gimp/batch_checks.py in GIMP 3")
+    parser.add_argument("--big", help="also time the filter on a WxH image, e.g. 4000x3000")
+    parser.add_argument("--checks", default="", help="comma-separated check names only")
+    parser.add_argument("--keep", action="store_true", help="keep the work folder")
+    args = parser.parse_args(argv)
+    root = root_from_env()
+    if root is None:
+        print("set VITRAIL_GIMP_ROOT to a root made by tests/gimp/build-root.sh", file=sys.stderr)
+        return 2
+    session = Session(root)
+    try:
+        session.install()
+        env = {"VITRAIL_CHECKS": args.checks}
+        if args.big:
+            env["VITRAIL_BIG_IMAGE"] = args.big
+        done = session.batch(HERE / "batch_checks.py", env=env, timeout=3600)
+        print(done.stdout[-4000:], done.stderr[-8000:], sep="\n")
+        print(json.dumps(session.results(), indent=1))
+        return done.returncode
+    finally:
+        if args.keep:
+            print(f"work folder: {session.host_dir}")
+        else:
+            session.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
