@@ -30,7 +30,7 @@ from ._pattern import Pattern
 from ._progress import Reporter
 from ._voronoi import KEY_SHIFT, _boundary, site_neighbours, tie_key
 
-__all__ = ["generate", "refine", "State", "global_step", "local_step"]
+__all__ = ["generate", "generate_from", "refine", "State", "global_step", "local_step"]
 
 # The 8 moves (dx, dy), counter-clockwise from +x.
 MOVES = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)], np.int64)
@@ -572,13 +572,9 @@ def _finish(state: State, ids: np.ndarray, params, history: dict, alpha) -> Patt
 
 def generate(color, alpha, params, backend, report: Reporter, *, density=None) -> Pattern:
     """Initial lattice (4.1), global step (4.2), local step (4.3)."""
-    ref = Reference.from_image(color, alpha)
-    shape = ref.shape
-    rule = params.color_rule
     report("initial sites", 0.0)
-    t0 = time.perf_counter()
     xy = hex_lattice_sites(
-        shape,
+        color.shape[:2],
         interval=params.cell_size,
         cells=params.cells,
         jitter=params.jitter,
@@ -586,6 +582,22 @@ def generate(color, alpha, params, backend, report: Reporter, *, density=None) -
         density=density,
         density_strength=params.density_strength,
     )
+    return generate_from(color, alpha, xy, params, backend, report)
+
+
+def generate_from(
+    color, alpha, xy: np.ndarray, params, backend, report: Reporter, *, ids=None
+) -> Pattern:
+    """Global step (4.2) and local step (4.3) from the initial sites ``xy`` (N, 2).
+
+    Site i gets ID ``ids[i]`` (default i, the lattice order).  Animation key frames
+    (section 6) all start from the same ``xy``, so a site keeps its ID in every frame.
+    """
+    ref = Reference.from_image(color, alpha)
+    shape = ref.shape
+    rule = params.color_rule
+    t0 = time.perf_counter()
+    xy = np.array(xy, np.int64).reshape(-1, 2)  # a copy: the steps move sites in place
     state = State(ref, xy, backend.labels(xy, shape), rule)
     history = {"initial": state.energy, "cells": len(xy), "time_initial": time.perf_counter() - t0}
     t0 = time.perf_counter()
@@ -606,8 +618,9 @@ def generate(color, alpha, params, backend, report: Reporter, *, density=None) -
         local_evaluations=record["evaluations"],
         predicted=record["predicted_energy"],
     )
-    ids = np.arange(len(state.xy), dtype=np.int64)
-    return _finish(state, ids, params, history, alpha)
+    if ids is None:
+        ids = np.arange(len(state.xy), dtype=np.int64)
+    return _finish(state, np.array(ids, np.int64), params, history, alpha)
 
 
 def refine(color, alpha, pattern: Pattern, params, backend, report: Reporter) -> Pattern:
