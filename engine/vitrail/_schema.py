@@ -347,6 +347,22 @@ SCHEMA: tuple[Param, ...] = (
         soft_maximum=64,
         group="effects",
     ),
+    # --- animation (section 6) -----------------------------------------------------------
+    param(
+        "key_every",
+        "int",
+        "Key frame interval",
+        "Every this many frames (and the last frame) is a key frame, optimised from the same "
+        "initial sites; the frames between interpolate each site's position and colour "
+        "(section 6). 1 optimises every frame.",
+        8,
+        minimum=1,
+        maximum=10_000,
+        soft_minimum=1,
+        soft_maximum=32,
+        unit="frames",
+        group="animation",
+    ),
 )
 
 _BY_NAME = {p.name: p for p in SCHEMA}
