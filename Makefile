@@ -29,6 +29,7 @@ test: venv
 ## make bench: the benchmark tables (see bench/README.md).
 bench: venv
 	$(PYTHON) bench/bench_engine.py
+	$(PYTHON) bench/bench_effects.py
 
 lint: venv
 	$(BIN)/ruff check engine tests bench gimp_plugin blender_addon packaging

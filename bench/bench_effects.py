@@ -16,8 +16,9 @@ import tracemalloc
 from pathlib import Path
 
 import numpy as np
-import vitrail
 from PIL import Image
+
+import vitrail
 from vitrail._lattice import hex_lattice_sites
 from vitrail._render import render_mosaic
 from vitrail._voronoi import CpuBackend

@@ -48,6 +48,7 @@ def synthetic(width: int, height: int) -> np.ndarray:
 
 def run_case(name: str, width: int, height: int, cells: int, rule: str) -> dict:
     import photos
+
     from vitrail import Params
     from vitrail._optimize import generate
     from vitrail._pixels import to_working

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 import vitrail
 from vitrail._diagram import BORDER_TOP, voronoi_diagram
 from vitrail._lattice import hex_lattice_sites

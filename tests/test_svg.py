@@ -6,6 +6,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
+
 import vitrail
 from vitrail._diagram import voronoi_diagram
 from vitrail._lattice import hex_lattice_sites

@@ -43,3 +43,20 @@ def test_fast_labels_are_nearest_even_when_ties_differ():
         return (xy[lab, 0] - xx) ** 2 + (xy[lab, 1] - yy) ** 2
 
     np.testing.assert_array_equal(d2(fast), d2(exact))
+
+
+def test_tie_rule_with_many_cocircular_sites():
+    # Up to 12 sites on one circle (integer points of radius 5) plus random ones: all are
+    # equidistant from the centre pixel, and the lowest index must win there.
+    ring = np.array([(5, 0), (4, 3), (3, 4), (0, 5), (-3, 4), (-4, 3), (-5, 0), (-4, -3),
+                     (-3, -4), (0, -5), (3, -4), (4, -3)])
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        centre = rng.integers(6, 25, 2)
+        pts = ring[rng.permutation(12)[: rng.integers(3, 13)]] + centre
+        extra = rng.integers(0, 31, (rng.integers(0, 10), 2))
+        xy = np.unique(np.vstack([pts, extra]), axis=0)
+        xy = xy[rng.permutation(len(xy))]
+        np.testing.assert_array_equal(
+            CpuBackend().labels(xy, (31, 31)), brute_force_labels(xy, (31, 31))
+        )

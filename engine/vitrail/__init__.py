@@ -13,11 +13,13 @@ This package never imports a host API (GIMP's ``gi`` or Blender's ``bpy``); host
 and it calls back only through the ``progress`` callback it is given.
 """
 
+from ._diagram import Diagram, voronoi_diagram
 from ._mosaic import flat_image, optimize, refine, render, stained_glass
 from ._pattern import Pattern, SiteError
 from ._pixels import ImageError
 from ._progress import Cancelled
 from ._schema import SCHEMA, Choice, Param, ParamError, Params
+from ._svg import cutting_pattern_svg, mosaic_svg, save_cutting_pattern_svg, save_mosaic_svg
 
 __version__ = "0.1.0"
 
@@ -25,15 +27,21 @@ __all__ = [
     "SCHEMA",
     "Cancelled",
     "Choice",
+    "Diagram",
     "ImageError",
     "Param",
     "ParamError",
     "Params",
     "Pattern",
     "SiteError",
+    "cutting_pattern_svg",
     "flat_image",
+    "mosaic_svg",
     "optimize",
     "refine",
     "render",
+    "save_cutting_pattern_svg",
+    "save_mosaic_svg",
     "stained_glass",
+    "voronoi_diagram",
 ]

@@ -315,7 +315,7 @@ SCHEMA: tuple[Param, ...] = (
         "Glass variation",
         "Amplitude of the random colour variation at each cell corner, Gouraud-shaded across "
         "the cell (section 5.2); 0 gives flat cells.",
-        0.06,
+        0.08,
         minimum=0.0,
         maximum=1.0,
         soft_minimum=0.0,

@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 from scipy import ndimage
-from scipy.spatial import Delaunay
+from scipy.spatial import Delaunay, cKDTree
 
 __all__ = ["VoronoiBackend", "CpuBackend", "tie_key", "KEY_SHIFT"]
 
@@ -131,10 +131,10 @@ def apply_tie_rule(labels: np.ndarray, xy: np.ndarray) -> np.ndarray:
     """Make boundary pixels follow the tie rule (nearest, then lowest index), in place.
 
     The distance transform picks *some* nearest site.  A pixel whose eight neighbours all
-    share its label has a unique nearest site, so only boundary pixels are checked: first
-    against the Delaunay neighbours of their site (a site tied with it at that pixel is
-    one, unless four or more sites are cocircular), then, where a tie shows up, against
-    the neighbours' neighbours too.
+    share its label has a unique nearest site, so only boundary pixels are checked, first
+    against the Delaunay neighbours of their site.  Where that finds a tie, every site at
+    the same distance is found with a k-d tree (cocircular sites need not be Delaunay
+    neighbours of each other) and the lowest index wins.
     """
     ys, xs = np.nonzero(_boundary(labels))
     if len(ys) == 0:
@@ -148,11 +148,32 @@ def apply_tie_rule(labels: np.ndarray, xy: np.ndarray) -> np.ndarray:
     best, tied = _min_over(ys, xs, own, owner, cand, xy)
     if tied.any():
         t = np.nonzero(tied)[0]
-        o1, c1 = _expand(indptr, indices, best[t])
-        o2, c2 = _expand(indptr, indices, c1)
-        best[t], _ = _min_over(ys[t], xs[t], best[t], o1[o2], c2, xy)
+        best[t] = _lowest_equidistant(xs[t], ys[t], best[t], xy)
     labels[ys, xs] = best
     return labels
+
+
+def _lowest_equidistant(xs, ys, nearest, xy):
+    """Lowest index among all sites exactly as near to each pixel as ``nearest``."""
+    n = len(xy)
+    d2 = (xy[nearest, 0] - xs) ** 2 + (xy[nearest, 1] - ys) ** 2
+    tree = cKDTree(xy.astype(np.float64))
+    pts = np.stack([xs, ys], axis=1).astype(np.float64)
+    k = min(8, n)
+    _, idx = tree.query(pts, k=k, distance_upper_bound=np.inf)
+    idx = idx.reshape(len(xs), k)
+    cand_d2 = (xy[idx, 0] - xs[:, None]) ** 2 + (xy[idx, 1] - ys[:, None]) ** 2
+    same = cand_d2 == d2[:, None]
+    out = np.where(same, idx, n).min(axis=1)
+    out = np.minimum(out, nearest)
+    # More than k sites at the same distance (or k is all of them): ask for every one.
+    crowded = np.nonzero(same.all(axis=1) & (k < n))[0]
+    for i in crowded:
+        ball = tree.query_ball_point(pts[i], np.sqrt(d2[i]) + 1e-6)
+        ball = np.asarray(ball, np.int64)
+        ball_d2 = (xy[ball, 0] - xs[i]) ** 2 + (xy[ball, 1] - ys[i]) ** 2
+        out[i] = ball[ball_d2 == d2[i]].min()
+    return out.astype(np.int32)
 
 
 def brute_force_labels(xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

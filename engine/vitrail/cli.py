@@ -89,7 +89,8 @@ class ProgressBar:
 
     def done(self) -> None:
         if not self.quiet and self.tty:
-            sys.stderr.write(f"\rdone in {time.perf_counter() - self.start:.1f} s" + " " * 40 + "\n")
+            elapsed = time.perf_counter() - self.start
+            sys.stderr.write(f"\rdone in {elapsed:.1f} s" + " " * 40 + "\n")
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -144,14 +145,12 @@ def run_mosaic(args: argparse.Namespace) -> int:
 
 
 def _write_svg(path: Path, pattern: Pattern, params: Params, *, cutting: bool) -> None:
-    try:
-        from . import _svg
-    except ImportError:  # the effects module is not part of this build
-        raise CliError("SVG export is not available in this version of vitrail") from None
+    from . import _svg
+
     if cutting:
-        _svg.write_cutting_pattern(path, pattern, params)
+        _svg.save_cutting_pattern_svg(path, pattern, params)
     else:
-        _svg.write_svg(path, pattern, params)
+        _svg.save_mosaic_svg(path, pattern, params)
 
 
 def run_demo(args: argparse.Namespace) -> int:
