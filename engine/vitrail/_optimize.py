@@ -34,6 +34,7 @@ __all__ = ["generate", "generate_from", "refine", "State", "global_step", "local
 
 # The 8 moves (dx, dy), counter-clockwise from +x.
 MOVES = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)], np.int64)
+MOVES32 = MOVES.astype(np.int32)
 # Window margin around a cell's bounding box in the local step: pixels up to ~1.5 px
 # outside the cell can join it, and its neighbours are looked for 2 px around it.  A cell
 # that outgrows its window (candidates on the window's edge) is retried with a larger one.
@@ -205,7 +206,8 @@ def _batches(xy: np.ndarray, active: np.ndarray, rng: np.random.Generator) -> li
     groups = []
     for c in range(int(color.max()) + 1):
         members = np.nonzero(color == c)[0]
-        groups.append(idx[members[np.argsort(rank[members])]])
+        members = idx[members[np.argsort(rank[members])]]
+        groups.append(members)
     return groups
 
 
@@ -262,6 +264,7 @@ class _LocalStep:
         st, ref = self.s, self.s.ref
         h, w, n = self.h, self.w, self.n
         labels, xy = st.labels, st.xy
+        xy32 = xy.astype(np.int32)
         nb = len(sites)
         big = np.iinfo(np.int64).max
         self.evaluations += nb
@@ -272,13 +275,14 @@ class _LocalStep:
         wb = int((np.minimum(boxes[sites, 3] + MARGIN, w) - x0).max())
         y0 = np.clip(y0, 0, max(h - hb, 0))
         x0 = np.clip(x0, 0, max(w - wb, 0))
-        yw = y0[:, None] + np.arange(hb)
-        xw = x0[:, None] + np.arange(wb)
+        # int32 coordinates: int64 arithmetic over whole windows costs twice as much.
+        yw = (y0[:, None] + np.arange(hb)).astype(np.int32)
+        xw = (x0[:, None] + np.arange(wb)).astype(np.int32)
         lw = labels[np.minimum(yw, h - 1)[:, :, None], np.minimum(xw, w - 1)[:, None, :]]
         lw[~((yw < h)[:, :, None] & (xw < w)[:, None, :])] = -1
         inner = lw == sites[:, None, None]
         other = (lw >= 0) & ~inner
-        sx, sy = xy[sites, 0], xy[sites, 1]
+        sx, sy = xy32[sites, 0], xy32[sites, 1]
 
         # Pixels of other cells can only join s if |p - s| - sqrt 2 < |p - t| (a move
         # changes |p - s| by at most sqrt 2).  Distances here only prefilter, with 0.08 px
@@ -287,7 +291,7 @@ class _LocalStep:
         gx = (xw - sx[:, None])[:, None, :]
         ds = np.sqrt((gy * gy + gx * gx).astype(np.float32))
         lc = np.where(other, lw, 0)
-        dl2 = (yw[:, :, None] - xy[lc, 1]) ** 2 + (xw[:, None, :] - xy[lc, 0]) ** 2
+        dl2 = (yw[:, :, None] - xy32[lc, 1]) ** 2 + (xw[:, None, :] - xy32[lc, 0]) ** 2
         joinable = other & (ds < np.sqrt(dl2.astype(np.float32)) + 1.5)
         del ds, lc, dl2
         # Candidates on a window edge that is not the image border: the window is too small.
@@ -318,12 +322,18 @@ class _LocalStep:
         # with |p - u| < |p - s| + sqrt 2 can leave.
         ki, ri, ci = np.nonzero(inner)
         pyi, pxi = yw[ki, ri], xw[ki, ci]
+        # Table rows hold labels in increasing order, so argmin's first minimum is also
+        # the tie rule's lowest index; int32 squared distances suffice inside a window.
         cand = tsafe[ki]
-        key = tie_key((xy[cand, 0] - pxi[:, None]) ** 2 + (xy[cand, 1] - pyi[:, None]) ** 2, cand)
-        key[table[ki] < 0] = big
-        slot_i = np.argmin(key, axis=1)
-        key_i = key[np.arange(len(ki)), slot_i]
-        del cand, key
+        cx = xy32[cand, 0] - pxi.astype(np.int32)[:, None]
+        cy = xy32[cand, 1] - pyi.astype(np.int32)[:, None]
+        d2i = cx * cx + cy * cy
+        d2i[table[ki] < 0] = np.iinfo(np.int32).max
+        slot_i = np.argmin(d2i, axis=1)
+        rows_i = np.arange(len(ki))
+        key_i = tie_key(d2i[rows_i, slot_i], cand[rows_i, slot_i])
+        key_i[table[ki, slot_i] < 0] = big
+        del cand, cx, cy, d2i
         d_other = np.sqrt((key_i >> KEY_SHIFT).astype(np.float64))
         d_own = np.sqrt(((pxi - sx[ki]) ** 2 + (pyi - sy[ki]) ** 2).astype(np.float64))
         leave = (key_i != big) & (d_other < d_own + 1.4143)
@@ -342,12 +352,15 @@ class _LocalStep:
         ]
 
         # The 8 moves of each site; which candidate pixels change owner under each.
-        tx = sx[:, None] + MOVES[None, :, 0]
-        ty = sy[:, None] + MOVES[None, :, 1]
+        tx = sx[:, None] + MOVES32[None, :, 0]
+        ty = sy[:, None] + MOVES32[None, :, 1]
         valid = (tx >= 0) & (tx < w) & (ty >= 0) & (ty < h)
         valid &= self.occ[np.clip(ty, 0, h - 1), np.clip(tx, 0, w - 1)] < 0
         d2 = (px[None, :] - tx[k].T) ** 2 + (py[None, :] - ty[k].T) ** 2  # (8, ncand)
-        joins = tie_key(d2, np.broadcast_to(sites[k], d2.shape)) < key_o[None, :]
+        # "Nearer, or as near with a lower index" without 64-bit keys.
+        d2o = (key_o >> KEY_SHIFT).astype(np.int32)
+        lower = sites[k] < (key_o & ((1 << KEY_SHIFT) - 1))
+        joins = (d2 < d2o[None, :]) | ((d2 == d2o[None, :]) & lower[None, :])
         jj, pi = np.nonzero(joins != is_in[None, :])
         sign = np.where(is_in[pi], -1.0, 1.0)
         pix = py[pi] * w + px[pi]

@@ -238,7 +238,7 @@ SCHEMA: tuple[Param, ...] = (
         "float",
         "Local tolerance",
         "The local step stops when E_color falls by less than this fraction in a sweep.",
-        0.0005,
+        0.002,
         minimum=0.0,
         maximum=1.0,
         soft_minimum=0.0,
