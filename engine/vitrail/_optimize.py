@@ -86,21 +86,23 @@ def _estimate_moves(state: State) -> np.ndarray:
     ref, labels, xy = state.ref, state.labels, state.xy
     h, w = labels.shape
     n = len(xy)
-    ys, xs = np.nonzero(_boundary(labels))
-    own = labels[ys, xs]
-    pix = ys * w + xs
-    R = ref.color[pix].astype(np.float64)
-    wt = ref.w[pix].astype(np.float64)
-    c = state.colors
+    # Only boundary pixels have a differently labelled pixel in their 3x3 window.  An
+    # estimate needs no float64: float32 halves the memory traffic of this scan.
+    pix = np.flatnonzero(_boundary(labels))
+    own = labels.reshape(-1)[pix]
+    R = ref.color[pix]
+    wt = ref.w[pix]
+    c = state.colors.astype(np.float32)
     e_own = wt * ((R - c[own]) ** 2).sum(axis=1)
-    padded = np.pad(labels, 1, constant_values=-1)
+    padded = np.pad(labels, 1, constant_values=-1).reshape(-1)
+    at = (pix // w + 1) * (w + 2) + pix % w + 1  # the boundary pixels in the padded image
     dE = np.zeros((n, 8))
     paper = state.rule == "paper"
     W, S, Q = state.stats.W, state.stats.S, state.stats.Q
     for j, (dx, dy) in enumerate(MOVES):
         # p joins site a when a moves by d if p - d was a's (the cell translates with it).
-        src = padded[ys + 1 - dy, xs + 1 - dx]
-        m = (src != own) & (src >= 0)
+        src = padded[at - (dy * (w + 2) + dx)]
+        m = np.flatnonzero((src != own) & (src >= 0))
         s_, o_, Rm, wm = src[m], own[m], R[m], wt[m]
         if not paper:
             delta = wm * ((Rm - c[s_]) ** 2).sum(axis=1) - e_own[m]
@@ -109,10 +111,11 @@ def _estimate_moves(state: State) -> np.ndarray:
             # The moved site takes the colour under its new pixel, for its whole cell.
             tx = np.clip(xy[:, 0] + dx, 0, w - 1)
             ty = np.clip(xy[:, 1] + dy, 0, h - 1)
-            cnew = ref.color[ty * w + tx].astype(np.float64)
+            cnew64 = ref.color[ty * w + tx].astype(np.float64)
+            cnew = cnew64.astype(np.float32)
             enter = wm * ((Rm - cnew[s_]) ** 2).sum(axis=1) - e_own[m]
             leave = wm * (((Rm - c[s_]) ** 2).sum(axis=1) - ((Rm - cnew[o_]) ** 2).sum(axis=1))
-            recolor = cell_energy(W, S, Q, cnew) - state.cell_e
+            recolor = cell_energy(W, S, Q, cnew64) - state.cell_e
             dE[:, j] = np.bincount(s_, enter, n) + np.bincount(o_, leave, n) + recolor
     tx = xy[:, 0:1] + MOVES[None, :, 0]
     ty = xy[:, 1:2] + MOVES[None, :, 1]
