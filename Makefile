@@ -6,7 +6,7 @@ PYTHON := $(BIN)/python
 # Kept for the host-adapter fragments in mk/ (they expect VENV and PY).
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: all venv demo test bench lint format clean
+.PHONY: all venv demo test test-oldest bench lint format clean
 
 all: test
 
@@ -43,3 +43,17 @@ clean:
 	rm -rf $(VENV) build dist engine/*.egg-info .pytest_cache bench/out
 
 -include mk/*.mk
+
+## make test-oldest: the engine's tests on the oldest supported numpy and scipy (Blender
+## pins numpy < 2), in a venv of their own.
+OLDEST := .venv-oldest
+$(OLDEST)/.installed-stamp: pyproject.toml
+	$(PY) -m venv $(OLDEST)
+	$(OLDEST)/bin/pip install -q "numpy==1.26.4" "scipy==1.11.4" pillow pypng pytest hypothesis
+	touch $@
+
+test-oldest: $(OLDEST)/.installed-stamp
+	PYTHONPATH=engine $(OLDEST)/bin/python -m pytest -q -p no:cacheprovider \
+		tests/test_schema.py tests/test_pixels.py tests/test_voronoi.py tests/test_lattice.py \
+		tests/test_optimize.py tests/test_editing.py tests/test_progress.py tests/test_cli.py \
+		tests/test_effects.py tests/test_diagram.py tests/test_svg.py
