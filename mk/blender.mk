@@ -1,0 +1,30 @@
+# Blender extension: build, validate, install and test it in real Blender (bpy from PyPI).
+# bpy 5.0.1 is Blender as a Python module for Python 3.11; it pins numpy<2, so it gets its own
+# venv. scipy is deliberately NOT installed there: the extension must bring its own wheel.
+# pypng only serves the tests, which read Blender's files "from outside".
+BLENDER_VENV := .venv-blender
+BLENDER_BIN := $(BLENDER_VENV)/bin
+BLENDER_PY ?= python3.11
+BLENDER_STAMP := $(BLENDER_VENV)/.installed-stamp
+BLENDER_BUILD := build/blender
+# Downloaded wheels live outside the clone, shared between clones and never committed.
+VITRAIL_WHEELS ?= $(HOME)/.cache/vitrail/wheels
+
+.PHONY: blender-venv blender-zip test-blender
+
+$(BLENDER_STAMP): mk/blender.mk
+	$(BLENDER_PY) -m venv $(BLENDER_VENV)
+	printf '*\n' > $(BLENDER_VENV)/.gitignore  # the venv ignores itself, like Python 3.13's
+	$(BLENDER_BIN)/pip install -q --upgrade pip
+	$(BLENDER_BIN)/pip install -q 'bpy==5.0.1' 'numpy>=1.26,<2' 'pytest>=8' 'pypng>=0.20220715'
+	touch $(BLENDER_STAMP)
+
+blender-venv: $(BLENDER_STAMP)
+
+## make blender-zip: the extension zips (one per platform) in build/blender/, validated.
+blender-zip: $(BLENDER_STAMP)
+	$(BLENDER_BIN)/python packaging/blender/build.py --wheels $(VITRAIL_WHEELS) --output $(BLENDER_BUILD)
+
+## make test-blender: build, install as a user would and test the extension in headless Blender.
+test-blender: blender-zip
+	VITRAIL_BLENDER_ZIP_DIR=$(BLENDER_BUILD) $(BLENDER_BIN)/pytest -p no:cacheprovider tests/blender

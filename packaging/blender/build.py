@@ -1,0 +1,205 @@
+#!/usr/bin/env python3
+"""Build the Blender extension zips: the add-on with the engine and scipy inside.
+
+    python packaging/blender/build.py [--output build/blender] [--wheels ~/.cache/vitrail/wheels]
+
+makes, validated with the validator that ships in Blender (the ``bpy`` wheel)::
+
+    build/blender/
+      stage/vitrail/                   the extension folder as it is zipped
+        blender_manifest.toml          (wheels = [...] and version filled in)
+        __init__.py, operators.py ...  (blender_addon/)
+        vitrail/                       (the engine, engine/vitrail, vendored)
+        wheels/scipy-*.whl             (8: 4 platforms x Python 3.11 and 3.13)
+      vitrail-<version>-linux_x64.zip  one zip per platform (--split-platforms), each with
+      vitrail-<version>-windows_x64.zip  only its own scipy wheels (Blender installs the one
+      vitrail-<version>-macos_arm64.zip  for its Python: 3.11 in Blender 4.2-5.0, 3.13 in 5.1+)
+      vitrail-<version>-macos_x64.zip
+
+Run it with the Python of the venv that has ``bpy`` (``make blender-zip``): the validator
+and builder are Blender's own ``blender_ext.py``.  scipy wheels are downloaded once with
+``pip download`` into the cache folder, outside the clone, and never committed.  Unchanged
+inputs skip the build.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import hashlib
+import importlib.util
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+ADDON = REPO / "blender_addon"
+ENGINE = REPO / "engine" / "vitrail"
+EXTENSION_ID = "vitrail"
+IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.pyo", ".*")
+
+# One scipy for every Blender: 1.17 supports numpy 1.26.4 (Blender 4.2-5.0, Python 3.11) and
+# numpy 2.x (Blender 5.1+, Python 3.13).
+SCIPY = "scipy==1.17.1"
+PYTHONS = ("3.11", "3.13")
+# Blender platform -> pip --platform tags, oldest first, so the wheel runs on the oldest
+# system Blender supports that scipy still builds for.
+PLATFORMS = {
+    "linux-x64": ("manylinux_2_28_x86_64", "manylinux2014_x86_64"),
+    "windows-x64": ("win_amd64",),
+    "macos-arm64": ("macosx_12_0_arm64",),
+    "macos-x64": ("macosx_10_14_x86_64", "macosx_14_0_x86_64"),
+}
+# The part of a wheel's platform tag that tells the platform apart.
+WHEEL_SUFFIX = {
+    "linux-x64": "x86_64.whl",
+    "windows-x64": "win_amd64.whl",
+    "macos-arm64": "arm64.whl",
+    "macos-x64": "x86_64.whl",
+}
+
+
+def engine_version() -> str:
+    text = (ENGINE / "__init__.py").read_text()
+    match = re.search(r'^__version__ = "([^"]+)"', text, re.M)
+    if not match:
+        raise SystemExit("engine/vitrail/__init__.py has no __version__")
+    return match.group(1)
+
+
+def bpy_scripts() -> Path:
+    """Blender's scripts folder inside the installed ``bpy`` wheel."""
+    spec = importlib.util.find_spec("bpy")
+    if spec is None or not spec.submodule_search_locations:
+        raise SystemExit("bpy is not installed in this Python; run: make blender-venv")
+    root = Path(list(spec.submodule_search_locations)[0])
+    found = sorted(root.glob("*/scripts/addons_core/bl_pkg/cli/blender_ext.py"))
+    if not found:
+        raise SystemExit(f"no blender_ext.py under {root}")
+    return found[-1].parents[3]
+
+
+def _find_wheel(cache: Path, python: str, platform: str) -> Path | None:
+    cp = "cp" + python.replace(".", "")
+    name = SCIPY.replace("==", "-")
+    for path in sorted(glob.glob(str(cache / f"{name}-{cp}-{cp}-*.whl"))):
+        tag = path.rsplit("-", 1)[1]
+        wanted = WHEEL_SUFFIX[platform]
+        is_mac = "macosx" in tag
+        if tag.endswith(wanted) and is_mac == platform.startswith("macos"):
+            return Path(path)
+    return None
+
+
+def scipy_wheel(cache: Path, python: str, platform: str) -> Path:
+    """The scipy wheel for ``python`` on ``platform``, downloaded into ``cache`` if missing."""
+    wheel = _find_wheel(cache, python, platform)
+    if wheel is not None:
+        return wheel
+    cache.mkdir(parents=True, exist_ok=True)
+    for tag in PLATFORMS[platform]:
+        command = [
+            sys.executable, "-m", "pip", "download", "--quiet", "--no-deps",
+            "--only-binary=:all:", "--implementation", "cp", "--python-version", python,
+            "--platform", tag, "--dest", str(cache), SCIPY,
+        ]  # fmt: skip
+        if subprocess.run(command).returncode == 0:
+            wheel = _find_wheel(cache, python, platform)
+            if wheel is not None:
+                return wheel
+    raise SystemExit(f"no {SCIPY} wheel for Python {python} on {platform}")
+
+
+def _inputs_digest(wheels: list[Path]) -> str:
+    digest = hashlib.sha256()
+    for folder in (ADDON, ENGINE, Path(__file__).parent):
+        for path in sorted(folder.rglob("*")):
+            if path.is_file() and "__pycache__" not in path.parts:
+                digest.update(str(path.relative_to(REPO)).encode())
+                digest.update(path.read_bytes())
+    digest.update(json.dumps([w.name for w in wheels]).encode())
+    return digest.hexdigest()
+
+
+def _manifest(version: str, wheels: list[Path]) -> str:
+    text = (ADDON / "blender_manifest.toml").read_text()
+    text = re.sub(r'^version = "[^"]*"', f'version = "{version}"', text, count=1, flags=re.M)
+    listing = "wheels = [\n" + "".join(f'  "./wheels/{w.name}",\n' for w in wheels) + "]"
+    text, count = re.subn(r"^# wheels = .*$", listing, text, count=1, flags=re.M)
+    if count != 1:
+        raise SystemExit("blender_manifest.toml lacks the '# wheels = ...' line to fill in")
+    return text
+
+
+def blender_ext(scripts: Path, *args: str) -> None:
+    tool = scripts / "addons_core" / "bl_pkg" / "cli" / "blender_ext.py"
+    tags = scripts / "modules" / "_bpy_internal" / "extensions" / "tags.py"
+    command = [sys.executable, str(tool), args[0], "--valid-tags", str(tags), *args[1:]]
+    result = subprocess.run(command, capture_output=True, text=True)
+    if result.returncode != 0:
+        sys.stderr.write(result.stdout + result.stderr)
+        raise SystemExit(f"blender_ext {args[0]} failed")
+
+
+def build(output: Path, cache: Path) -> list[Path]:
+    """Build (unless nothing changed) and validate; return the zips."""
+    version = engine_version()
+    wheels = [scipy_wheel(cache, py, plat) for plat in PLATFORMS for py in PYTHONS]
+    digest = _inputs_digest(wheels)
+    stamp = output / ".inputs-digest"
+    zips = sorted(output.glob(f"{EXTENSION_ID}-{version}-*.zip"))
+    if len(zips) == len(PLATFORMS) and stamp.exists() and stamp.read_text() == digest:
+        print(f"extension zips up to date in {output}")
+        return zips
+
+    scripts = bpy_scripts()
+    stage = output / "stage" / EXTENSION_ID
+    if stage.exists():
+        shutil.rmtree(stage)
+    for old in zips:
+        old.unlink()
+    shutil.copytree(ADDON, stage, ignore=IGNORE)
+    shutil.copytree(ENGINE, stage / "vitrail", ignore=IGNORE)
+    (stage / "wheels").mkdir()
+    for wheel in wheels:
+        # Hard links: the 35 MB wheels need no second copy on disk.
+        try:
+            os.link(wheel, stage / "wheels" / wheel.name)
+        except OSError:
+            shutil.copy2(wheel, stage / "wheels" / wheel.name)
+    (stage / "blender_manifest.toml").write_text(_manifest(version, wheels))
+
+    blender_ext(scripts, "validate", str(stage))
+    blender_ext(scripts, "build", "--source-dir", str(stage), "--output-dir", str(output),
+                "--split-platforms")  # fmt: skip
+    zips = sorted(output.glob(f"{EXTENSION_ID}-{version}-*.zip"))
+    if len(zips) != len(PLATFORMS):
+        raise SystemExit(f"expected {len(PLATFORMS)} zips in {output}, found {len(zips)}")
+    for archive in zips:
+        blender_ext(scripts, "validate", str(archive))
+    stamp.write_text(digest)
+    for archive in zips:
+        print(f"{archive}  {archive.stat().st_size / 2**20:.0f} MiB")
+    return zips
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--output", type=Path, default=REPO / "build" / "blender")
+    parser.add_argument(
+        "--wheels",
+        type=Path,
+        default=Path(os.environ.get("VITRAIL_WHEELS", "~/.cache/vitrail/wheels")).expanduser(),
+        help="cache folder of downloaded scipy wheels (outside the clone)",
+    )
+    args = parser.parse_args(argv)
+    build(args.output.resolve(), args.wheels.expanduser().resolve())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,42 @@
+"""A fresh headless Blender session with the extension installed from its zip, as a user
+would (Edit > Preferences > Get Extensions > Install from Disk), for the in-Blender scripts.
+
+Import this module before anything else in the script: it points Blender's user folders at
+a temporary directory (nothing lands in ``~/.config``) and makes Pillow and pypng
+unimportable, because the engine's core must not need them inside Blender.
+"""
+
+import os
+import sys
+import tempfile
+
+
+def block_modules(*names: str) -> None:
+    """Make ``import name`` raise ImportError, as in a Blender that never had them."""
+    for name in names:
+        sys.modules[name] = None  # type: ignore[assignment]
+
+
+def start(user_resources: str | None = None):
+    """Import ``bpy`` with its user folders in ``user_resources`` (a new temp dir by default)."""
+    folder = user_resources or tempfile.mkdtemp(prefix="vitrail-blender-")
+    os.environ["BLENDER_USER_RESOURCES"] = folder
+    block_modules("PIL", "png")
+    import bpy
+
+    return bpy, folder
+
+
+def install(bpy, zip_path: str):
+    """Install and enable the extension zip; return the add-on's module."""
+    import importlib
+
+    result = bpy.ops.extensions.package_install_files(
+        filepath=zip_path, repo="user_default", enable_on_install=True
+    )
+    if result != {"FINISHED"}:
+        raise RuntimeError(f"installing {zip_path} gave {result}")
+    module = importlib.import_module("bl_ext.user_default.vitrail")
+    if not hasattr(bpy.types, "IMAGE_OT_vitrail_stained_glass"):
+        raise RuntimeError("the extension installed but its operator is not registered")
+    return module

@@ -1,0 +1,161 @@
+"""The Blender extension in real, headless Blender (``make test-blender``).
+
+``run_checks.py`` runs in its own Blender process: it installs the extension zip as a user
+would, runs the operator, the script function and a two-frame Cycles render, and saves
+files.  These tests then check the files from outside against the engine's own output for
+the same parameters, so a wrong row order (upside down) or colour space (darker) shows.
+
+Skipped where ``bpy`` is not installed (the main venv); ``make test-blender`` makes the venv
+with ``bpy==5.0.1`` and the zip.
+"""
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+if importlib.util.find_spec("bpy") is None:
+    pytest.skip("bpy is not installed here (run: make test-blender)", allow_module_level=True)
+
+import numpy as np  # noqa: E402
+import png  # noqa: E402  (pypng: 16-bit PNGs, independent of Blender's reader)
+
+HERE = Path(__file__).parent
+REPO = HERE.parents[1]
+CHELSEA = REPO / "engine" / "vitrail" / "data" / "chelsea.png"
+
+
+def read_png(path: Path) -> np.ndarray:
+    """``(H, W, C)`` uint8 or uint16, top row first, as the file holds it."""
+    width, height, rows, info = png.Reader(filename=str(path)).asDirect()
+    dtype = np.uint16 if info["bitdepth"] > 8 else np.uint8
+    return np.array([np.asarray(row, dtype) for row in rows]).reshape(height, width, info["planes"])
+
+
+def _zip_path() -> Path:
+    folder = Path(os.environ.get("VITRAIL_BLENDER_ZIP_DIR", REPO / "build" / "blender"))
+    found = sorted(folder.glob("vitrail-*-linux_x64.zip"))
+    if not found:
+        pytest.fail(f"no extension zip in {folder}; build it with: make blender-zip")
+    return found[-1]
+
+
+@pytest.fixture(scope="module")
+def blender_run(tmp_path_factory):
+    """Run run_checks.py in a fresh Blender; give its output folder and results."""
+    out = tmp_path_factory.mktemp("blender")
+    command = [sys.executable, str(HERE / "run_checks.py"), str(_zip_path()), str(out)]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    log = done.stdout + done.stderr
+    (out / "blender.log").write_text(log)
+    if done.returncode != 0 or not (out / "results.json").exists():
+        pytest.fail(f"Blender run failed (exit {done.returncode}):\n{log[-4000:]}")
+    return out, json.loads((out / "results.json").read_text()), log
+
+
+@pytest.fixture(scope="module")
+def engine(blender_run):
+    """The engine from the repository, on the numpy of this venv and the scipy that Blender
+    installed from the extension's wheel: the same libraries the add-on ran on."""
+    _, results, _ = blender_run
+    sys.path.insert(0, str(Path(results["scipy"]["file"]).parents[1]))
+    sys.path.insert(0, str(REPO / "engine"))
+    import vitrail
+
+    return vitrail
+
+
+def assert_same_picture(actual: np.ndarray, expected: np.ndarray, what: str, atol=0) -> None:
+    assert actual.shape == expected.shape, f"{what}: shape {actual.shape} != {expected.shape}"
+    diff = np.abs(actual.astype(np.float64) - expected.astype(np.float64))
+    if diff.max() <= atol:
+        return
+    flipped = np.abs(actual[::-1].astype(np.float64) - expected.astype(np.float64)).max()
+    darker = float(expected.mean() - actual.mean())
+    hint = "upside down" if flipped <= atol else f"mean is {darker:+.4g} darker"
+    pytest.fail(f"{what} differs from the engine's output by up to {diff.max():.4g} ({hint})")
+
+
+def test_installed_from_the_zip_with_its_own_scipy(blender_run):
+    _, results, log = blender_run
+    assert results["blender"] == "5.0.1"
+    assert 'Installed "vitrail"' in log
+    # scipy came from the wheel in the zip (Blender's extension site-packages), not the venv.
+    assert "/extensions/.local/" in results["scipy"]["file"]
+    assert results["pil_blocked"], "the add-on ran with Pillow and pypng unimportable"
+
+
+def test_byte_image_equals_the_engine_output(blender_run, engine):
+    out, results, _ = blender_run
+    photo = read_png(CHELSEA)
+    expected = engine.stained_glass(photo, engine.Params(**results["params"]))
+    mosaic = read_png(out / "byte.png")
+    assert results["byte_output"] == {"name": "chelsea.png stained glass", "is_float": False}
+    assert_same_picture(mosaic[..., :3], expected[..., :3], "byte image mosaic")
+    assert (mosaic[..., 3] == 255).all(), "an opaque photo gives an opaque mosaic"
+
+
+def test_float_image_equals_the_engine_output(blender_run, engine):
+    """A scene-linear float image: converted to sRGB for the engine and back, then saved by
+    Blender as a 16-bit sRGB PNG, it shows the same mosaic as the photo."""
+    out, results, _ = blender_run
+    photo = read_png(CHELSEA).astype(np.float32) / np.float32(255.0)
+    expected = engine.stained_glass(photo, engine.Params(**results["params"]))
+    mosaic = read_png(out / "float.png").astype(np.float32) / np.float32(65535.0)
+    assert results["float_colorspace"] == "Linear Rec.709"
+    assert results["float_output"]["is_float"]
+    # 16-bit quantisation and the float round trip through linear light: about 1e-5.
+    assert_same_picture(mosaic[..., :3], expected, "float image mosaic", atol=1e-4)
+
+
+def test_alpha_is_preserved(blender_run, engine):
+    out, results, _ = blender_run
+    faded = read_png(out / "alpha_input.png")
+    assert faded.shape[2] == 4 and faded[..., 3].min() == 0
+    expected = engine.stained_glass(faded, engine.Params(**results["params"]))
+    assert_same_picture(read_png(out / "alpha.png"), expected, "mosaic with alpha")
+
+
+def test_redo_gives_the_same_output(blender_run):
+    _, results, _ = blender_run
+    assert results["redo_same"]
+    assert results["redo_images"] == ["chelsea.png stained glass"], "redo reuses its image"
+
+
+def test_replace_source_redo_starts_from_the_original(blender_run):
+    _, results, _ = blender_run
+    assert results["replace_redo_same"], "running again made a mosaic of the mosaic"
+    assert results["replace_equals_new_image"]
+
+
+def test_script_function_equals_the_operator(blender_run):
+    _, results, _ = blender_run
+    assert results["function_output"] == "via function stained glass"
+    assert results["function_equals_operator"]
+
+
+def test_bad_parameters_give_a_readable_report(blender_run):
+    _, results, _ = blender_run
+    errors = results["errors"]
+    assert "cell_size: 0.5 is outside the allowed range 2 to 2000 px" in errors["cell_size"]
+    assert "lead_width: -1.0 is outside the allowed range 0 to 100" in errors["lead_width"]
+    assert "there is no image named 'no such image'" in errors["image_name"]
+    assert "median" in errors["color_rule"] and "mean" in errors["color_rule"]
+
+
+def test_render_post_processing_writes_the_mosaic_frames(blender_run, engine):
+    """Two Cycles frames rendered with "Stained glass the render" on are the engine's
+    mosaics of the same frames rendered with it off."""
+    out, results, _ = blender_run
+    params = engine.Params(**results["render_params"])
+    raw = [read_png(out / "raw" / f"frame_{i:04d}.png") for i in (1, 2)]
+    mosaic = [read_png(out / "mosaic" / f"frame_{i:04d}.png") for i in (1, 2)]
+    assert not np.array_equal(raw[0], raw[1]), "the scene must move between the frames"
+    for index, (frame, written) in enumerate(zip(raw, mosaic, strict=True), start=1):
+        assert not np.array_equal(frame, written), f"frame {index} was not processed"
+        expected = engine.stained_glass(frame, params)
+        assert_same_picture(written, expected, f"rendered frame {index}")
