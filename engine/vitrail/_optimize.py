@@ -614,7 +614,9 @@ def generate_from(
     rule = params.color_rule
     t0 = time.perf_counter()
     xy = np.array(xy, np.int64).reshape(-1, 2)  # a copy: the steps move sites in place
-    state = State(ref, xy, backend.labels(xy, shape), rule)
+    # The global step relabels with the exact tie rule when it ends, so the start can
+    # skip it (a tie only moves a pixel between equidistant sites).
+    state = State(ref, xy, backend.labels(xy, shape, exact_ties=False), rule)
     history = {"initial": state.energy, "cells": len(xy), "time_initial": time.perf_counter() - t0}
     t0 = time.perf_counter()
     state, iters = global_step(
