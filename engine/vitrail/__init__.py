@@ -13,6 +13,7 @@ This package never imports a host API (GIMP's ``gi`` or Blender's ``bpy``); host
 and it calls back only through the ``progress`` callback it is given.
 """
 
+from ._animate import Animator, FrameSites, KeyFrames, animate, interpolate
 from ._diagram import Diagram, voronoi_diagram
 from ._mosaic import flat_image, optimize, refine, render, stained_glass
 from ._pattern import Pattern, SiteError
@@ -25,17 +26,22 @@ __version__ = "0.1.0"
 
 __all__ = [
     "SCHEMA",
+    "Animator",
     "Cancelled",
     "Choice",
     "Diagram",
+    "FrameSites",
     "ImageError",
+    "KeyFrames",
     "Param",
     "ParamError",
     "Params",
     "Pattern",
     "SiteError",
+    "animate",
     "cutting_pattern_svg",
     "flat_image",
+    "interpolate",
     "mosaic_svg",
     "optimize",
     "refine",

@@ -198,6 +198,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     add_schema_options(d)
     d.set_defaults(run=run_demo)
+
+    from . import _cli_animate  # imports this module, so it is loaded only now
+
+    _cli_animate.add_parser(sub)
     return parser
 
 
