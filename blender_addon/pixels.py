@@ -70,12 +70,15 @@ def flat(image) -> np.ndarray:
     return buffer
 
 
-def read(image, buffer: np.ndarray | None = None) -> tuple[np.ndarray, Encoding]:
+def read(
+    image, buffer: np.ndarray | None = None, *, keep_alpha: bool = False
+) -> tuple[np.ndarray, Encoding]:
     """The engine's input for ``image``: ``(H, W, C)`` with the top row first.
 
     ``uint8`` for byte images, float32 sRGB in [0, 1] (straight alpha) for float images.
     An alpha channel that is 1 everywhere is left out, so an opaque image gives the mosaic of
-    its colours alone, as the same file does on the command line.  ``buffer`` is
+    its colours alone, as the same file does on the command line (``keep_alpha`` keeps it:
+    the frames of an animation must all have the same layout).  ``buffer`` is
     :func:`flat`'s array when the caller already has it.
     """
     if buffer is None:
@@ -85,7 +88,7 @@ def read(image, buffer: np.ndarray | None = None) -> tuple[np.ndarray, Encoding]
     # Blender stores the bottom row first; the engine (and every image file) the top row.
     pixels = buffer.reshape(height, width, channels)[::-1]
     has_alpha = channels in (2, 4)
-    dropped_alpha = has_alpha and bool(np.all(pixels[..., -1] == 1.0))
+    dropped_alpha = has_alpha and not keep_alpha and bool(np.all(pixels[..., -1] == 1.0))
     is_float = bool(image.is_float)
     is_data = bool(image.colorspace_settings.is_data)
     encoding = Encoding(is_float, is_data)

@@ -6,10 +6,11 @@ frame to disk: the handler reads that file, makes the mosaic and writes it back 
 path in the same format.  So the processed frames are where Blender writes its output, for
 animations (one file per frame) and for stills rendered with ``write_still``.
 
-The frames of one render job form one sequence, processed by the engine's frame-by-frame
-animation API when it is there (sites keep their IDs from frame to frame, section 6), else
-frame by frame on their own.  Handlers run in the render thread in the UI; they only touch
-the image they load and remove.
+The frames of an animation render go through the engine's key-frame animation
+(:class:`vitrail.Animator`, section 6): key frames are optimised from the same initial
+sites and the frames between interpolate them, so sites keep their IDs from frame to frame
+and the glass does not flicker.  A still is one mosaic.  In the UI, handlers run in the
+render thread; they only touch the images they load and remove.
 """
 
 import os
@@ -19,10 +20,10 @@ import bpy
 from bpy.app.handlers import persistent
 
 from . import pixels, properties
-from .vitrail import ParamError
+from .vitrail import Animator, ParamError
 from .vitrail import stained_glass as engine_stained_glass
 
-__all__ = ["FrameSequence", "register", "unregister"]
+__all__ = ["FrameSequence", "process_still", "register", "unregister", "written_path"]
 
 
 def _log(message: str) -> None:
@@ -37,61 +38,101 @@ def _still_path(render) -> str:
     return path
 
 
-def written_path(scene, since: float) -> str | None:
-    """The frame file Blender has just written for ``scene`` (None when none is found).
+def written_path(scene, since: float) -> tuple[str | None, bool]:
+    """The frame file Blender has just written for ``scene`` and whether it is a still.
 
     An animation writes ``frame_path(frame)``; a still with ``write_still`` the output path
-    as it is.  Both may exist from earlier renders, so the newest one written since the
-    job started wins.
+    as it is.  Nothing tells a handler which kind of render runs, and both files may exist
+    from earlier renders, so the newest one written since the job started wins.
+    ``(None, False)`` when neither was written.
     """
     render = scene.render
-    candidates = {render.frame_path(frame=scene.frame_current), _still_path(render)}
+    candidates = [(render.frame_path(frame=scene.frame_current), False)]
+    candidates.append((_still_path(render), True))
     fresh = []
-    for path in candidates:
+    for path, is_still in candidates:
         try:
             modified = os.path.getmtime(path)
         except OSError:
             continue
         if modified >= since - 1.0:  # file times may be coarser than time.time()
-            fresh.append((modified, path))
-    return max(fresh)[1] if fresh else None
+            fresh.append((modified, not is_still, path, is_still))
+    if not fresh:
+        return None, False
+    _, _, path, is_still = max(fresh)
+    return path, is_still
 
 
 def _load(path: str):
     image = bpy.data.images.load(path, check_existing=False)
-    image.name = "vitrail frame"
+    if image.type == "MULTILAYER":
+        bpy.data.images.remove(image)
+        raise ValueError("multilayer EXR frames are left as they are")
     return image
 
 
-def _multilayer(image) -> bool:
-    return image.type == "MULTILAYER"
+def _read_frame(path: str, *, keep_alpha: bool):
+    image = _load(path)
+    try:
+        return pixels.read(image, keep_alpha=keep_alpha)
+    finally:
+        bpy.data.images.remove(image)
+
+
+def _write_frame(path: str, result, encoding: pixels.Encoding) -> None:
+    """Write the mosaic over the frame file at ``path``, in the file's own format."""
+    image = _load(path)
+    try:
+        pixels.write(image, result, encoding)
+        image.save()
+    finally:
+        bpy.data.images.remove(image)
+
+
+def process_still(path: str, params) -> None:
+    """A still (``write_still``): one frame, one mosaic."""
+    array, encoding = _read_frame(path, keep_alpha=False)
+    _write_frame(path, engine_stained_glass(array, params), encoding)
 
 
 class FrameSequence:
-    """The frames one render job writes, and their mosaics written over them."""
+    """The frames of one animation render and their mosaics, written over them.
+
+    The engine's :class:`vitrail.Animator` gets the frames in order and gives back the
+    mosaics as they are ready: a frame between two key frames waits for the next key frame
+    (``key_every``), so it is rewritten a few frames later, and :meth:`finish` writes the
+    rest.  Frames are numbered by their place in the job (frame_start, +frame_step, ...),
+    so a frame step other than 1 still gives consecutive frames to the engine.
+    """
 
     def __init__(self, params, frame_start: int, frame_end: int, frame_step: int) -> None:
-        self.params = params
-        self.frames = range(frame_start, frame_end + 1, max(frame_step, 1))
-        self.paths: dict[int, str] = {}
+        self.first = frame_start
+        self.step = max(frame_step, 1)
+        last = (frame_end - frame_start) // self.step
+        self.animator = Animator(params, first=0, last=last)
+        self.pending: dict[int, tuple[str, pixels.Encoding]] = {}
 
-    def push(self, frame: int, path: str) -> None:
-        """Process the frame Blender wrote to ``path``."""
-        image = _load(path)
-        try:
-            if _multilayer(image):
-                _log(f"{path}: multilayer EXR frames are left as they are")
-                return
-            array, encoding = pixels.read(image)
-            self.paths[frame] = path
-            result = engine_stained_glass(array, self.params)
-            pixels.write(image, result, encoding)
-            image.save()
-        finally:
-            bpy.data.images.remove(image)
+    def push(self, frame: int, path: str, *, keep_alpha: bool) -> None:
+        """Give the engine the frame Blender wrote to ``path``; write what is ready."""
+        offset = frame - self.first
+        if offset % self.step:
+            raise ValueError(f"frame {frame} is not on the frame step from {self.first}")
+        index = offset // self.step
+        array, encoding = _read_frame(path, keep_alpha=keep_alpha)
+        self.pending[index] = (path, encoding)
+        self._write(self.animator.push(index, array))
 
     def finish(self) -> None:
-        """The job is over: nothing is pending when frames are processed one by one."""
+        """The job is over (or was cancelled): write every mosaic still pending."""
+        try:
+            self._write(self.animator.finish())
+        finally:
+            self.animator.close()
+
+    def _write(self, ready) -> None:
+        for index, result in ready:
+            path, encoding = self.pending.pop(index)
+            _write_frame(path, result, encoding)
 
 
 _JOB: dict = {}
@@ -107,38 +148,47 @@ def _on_init(scene, *_) -> None:
         _log("stained glass of renders needs image-file output, not a movie format; skipped")
         return
     try:
-        params = properties.params_from(settings)
+        _JOB["params"] = properties.params_from(settings)
     except ParamError as error:
         _log(f"stained glass of the render skipped: {error}")
         return
     _JOB["since"] = time.time()
-    _JOB["sequence"] = FrameSequence(params, scene.frame_start, scene.frame_end, scene.frame_step)
 
 
 @persistent
 def _on_write(scene, *_) -> None:
-    sequence = _JOB.get("sequence")
-    if sequence is None:
+    params = _JOB.get("params")
+    if params is None:
         return
-    path = written_path(scene, _JOB["since"])
+    frame = scene.frame_current
+    path, is_still = written_path(scene, _JOB["since"])
     if path is None:
-        _log(f"frame {scene.frame_current}: the written file was not found; left as it is")
+        _log(f"frame {frame}: the written file was not found; left as it is")
         return
     try:
-        sequence.push(scene.frame_current, path)
+        if is_still:
+            process_still(path, params)
+            return
+        sequence = _JOB.get("sequence")
+        if sequence is None:
+            sequence = _JOB["sequence"] = FrameSequence(
+                params, scene.frame_start, scene.frame_end, scene.frame_step
+            )
+        keep_alpha = scene.render.image_settings.color_mode == "RGBA"
+        sequence.push(frame, path, keep_alpha=keep_alpha)
     except Exception as error:  # a handler must not stop the render; say what went wrong
-        _log(f"frame {scene.frame_current} ({path}): {error}")
+        _log(f"frame {frame} ({path}): {error}")
 
 
 @persistent
 def _on_end(scene, *_) -> None:
     sequence = _JOB.pop("sequence", None)
+    _JOB.clear()
     if sequence is not None:
         try:
             sequence.finish()
         except Exception as error:
             _log(f"finishing the stained-glass frames: {error}")
-    _JOB.clear()
 
 
 _HANDLERS = (

@@ -11,9 +11,11 @@ which scipy the add-on got).
 import hashlib
 import json
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 sys.path.insert(0, str(Path(__file__).parent))
 import blender_session  # noqa: E402  (must come first: it sets Blender up)
@@ -34,7 +36,15 @@ PARAMS = {
     "lead_width": 1.5,
     "glass_variation": 0.05,
 }
-RENDER_PARAMS = {"cell_size": 10.0, "global_iterations": 2, "local_sweeps": 2, "seed": 3}
+# Three frames, key frames 1 and 3 (first and last), frame 2 between them interpolated.
+RENDER_PARAMS = {
+    "cell_size": 10.0,
+    "global_iterations": 2,
+    "local_sweeps": 2,
+    "seed": 3,
+    "key_every": 2,
+}
+RENDER_FRAMES = (1, 3)
 
 
 def digest(image) -> str:
@@ -135,6 +145,66 @@ def script_function(module, results: dict) -> None:
     results["function_equals_operator"] = digest(mosaic) == digest(by_operator)
 
 
+class ModalDriver:
+    """Plays the window manager for the operator's UI path (invoke, then a modal timer
+    polling a worker thread): headless Blender never ticks modal operators."""
+
+    def __init__(self, operator_class, worker) -> None:
+        for name in ("modal", "_status", "_end_modal", "_finish", "_show"):
+            setattr(self, name, getattr(operator_class, name).__get__(self))
+        self._worker, self._timer, self._started = worker, object(), time.perf_counter()
+        self.reports, self.status = [], []
+        wm = SimpleNamespace(
+            event_timer_remove=lambda timer: None,
+            progress_update=lambda value: None,
+            progress_end=lambda: None,
+        )
+        workspace = SimpleNamespace(status_text_set=self.status.append)
+        self.context = SimpleNamespace(window_manager=wm, workspace=workspace, space_data=None)
+
+    def report(self, kind, message) -> None:
+        self.reports.append((sorted(kind)[0], message))
+
+    def send(self, kind: str, value: str = "PRESS") -> set:
+        return self.modal(self.context, SimpleNamespace(type=kind, value=value))
+
+    def run(self) -> set:
+        self._worker.start()
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            time.sleep(0.05)
+            state = self.send("TIMER")
+            if state != {"RUNNING_MODAL"}:
+                return state
+        raise TimeoutError("the modal operator never finished")
+
+
+def modal_path(module, results: dict) -> None:
+    operator_class = bpy.types.IMAGE_OT_vitrail_stained_glass
+    worker_class = module.operators._Worker
+    params = module.api.to_params(PARAMS)
+    photo = bpy.data.images.load(str(CHELSEA), check_existing=False)
+    photo.name = "modal"
+    driver = ModalDriver(operator_class, worker_class(module.api.prepare(photo, params)))
+    state = driver.run()
+    by_execute = bpy.data.images[f"{CHELSEA.name} stained glass"]
+    results["modal"] = {
+        "state": sorted(state),
+        "reports": driver.reports,
+        "showed_progress": any("Esc cancels" in str(s) for s in driver.status),
+        "equals_execute": digest(bpy.data.images["modal stained glass"]) == digest(by_execute),
+    }
+    photo.name = "modal cancelled"
+    driver = ModalDriver(operator_class, worker_class(module.api.prepare(photo, params)))
+    driver.send("ESC")  # before the worker starts, so the engine stops at its first report
+    state = driver.run()
+    results["modal_cancel"] = {
+        "state": sorted(state),
+        "reports": driver.reports,
+        "no_output": "modal cancelled stained glass" not in bpy.data.images,
+    }
+
+
 def bad_parameters(results: dict) -> None:
     results["errors"] = {
         "cell_size": error_of(image_name=CHELSEA.name, cell_size=0.5),
@@ -148,41 +218,50 @@ def bad_parameters(results: dict) -> None:
         results["errors"]["color_rule"] = str(error)
 
 
-def tiny_scene(out: Path, frames: Path, *, post_process: bool) -> None:
+def keep_raw_frames(raw: Path):
+    """A render_write handler, run before the add-on's, that copies each frame as Cycles
+    wrote it: the exact input of the post-processing (two renders may differ in a bit)."""
+    raw.mkdir(parents=True, exist_ok=True)
+
+    def copy(scene, *_):
+        path = Path(scene.render.frame_path(frame=scene.frame_current))
+        shutil.copyfile(path, raw / path.name)
+
+    bpy.app.handlers.render_write.insert(0, copy)
+    return copy
+
+
+def render(out: Path, results: dict) -> None:
+    """A tiny Cycles scene (the default cube turning), three frames, post-processing on."""
     scene = bpy.context.scene
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"
     scene.cycles.samples = 4
     scene.cycles.use_denoising = False
-    scene.cycles.seed = 1
-    scene.render.threads_mode = "FIXED"
-    scene.render.threads = 2
     scene.render.resolution_x, scene.render.resolution_y = 96, 64
     scene.render.resolution_percentage = 100
     scene.render.image_settings.file_format = "PNG"
     scene.render.image_settings.color_mode = "RGB"
     scene.render.image_settings.color_depth = "8"
-    scene.frame_start, scene.frame_end = 1, 2
-    scene.render.filepath = str(frames / "frame_")
-    cube = bpy.data.objects.get("Cube")
-    if cube is not None and not (cube.animation_data and cube.animation_data.action):
-        for frame, angle in ((1, 0.0), (2, 0.35)):
-            cube.rotation_euler[2] = angle
-            cube.keyframe_insert("rotation_euler", index=2, frame=frame)
+    scene.frame_start, scene.frame_end = RENDER_FRAMES
+    scene.render.filepath = str(out / "mosaic" / "frame_")
+    cube = bpy.data.objects["Cube"]
+    for frame, angle in ((1, 0.0), (3, 0.5)):
+        cube.rotation_euler[2] = angle
+        cube.keyframe_insert("rotation_euler", index=2, frame=frame)
     settings = scene.vitrail
-    settings.use_render = post_process
+    settings.use_render = True
     for name, value in RENDER_PARAMS.items():
         setattr(settings, name, value)
-    bpy.ops.render.render(animation=True)
-
-
-def render(out: Path, results: dict) -> None:
-    tiny_scene(out, out / "raw", post_process=False)
+    copy = keep_raw_frames(out / "raw")
     started = time.perf_counter()
-    tiny_scene(out, out / "mosaic", post_process=True)
+    try:
+        bpy.ops.render.render(animation=True)
+    finally:
+        bpy.app.handlers.render_write.remove(copy)
     results["render_seconds"] = time.perf_counter() - started
     results["render_params"] = RENDER_PARAMS
-    results["key_every"] = bpy.context.scene.vitrail.key_every
+    results["render_frames"] = list(range(RENDER_FRAMES[0], RENDER_FRAMES[1] + 1))
 
 
 def main() -> int:
@@ -199,6 +278,7 @@ def main() -> int:
     float_image(out, results)
     alpha_image(out, results)
     script_function(module, results)
+    modal_path(module, results)
     bad_parameters(results)
     render(out, results)
     (out / "results.json").write_text(json.dumps(results, indent=2))

@@ -138,6 +138,23 @@ def test_script_function_equals_the_operator(blender_run):
     assert results["function_equals_operator"]
 
 
+def test_ui_path_runs_in_a_worker_and_equals_execute(blender_run):
+    """invoke -> modal timer -> worker thread, as in the UI (driven by hand headless)."""
+    _, results, _ = blender_run
+    modal = results["modal"]
+    assert modal["state"] == ["FINISHED"], modal["reports"]
+    assert modal["showed_progress"]
+    assert modal["equals_execute"]
+
+
+def test_escape_cancels_and_leaves_the_image_alone(blender_run):
+    _, results, _ = blender_run
+    cancel = results["modal_cancel"]
+    assert cancel["state"] == ["CANCELLED"]
+    assert cancel["reports"] == [["WARNING", "Stained glass cancelled; the image is unchanged"]]
+    assert cancel["no_output"]
+
+
 def test_bad_parameters_give_a_readable_report(blender_run):
     _, results, _ = blender_run
     errors = results["errors"]
@@ -147,15 +164,41 @@ def test_bad_parameters_give_a_readable_report(blender_run):
     assert "median" in errors["color_rule"] and "mean" in errors["color_rule"]
 
 
-def test_render_post_processing_writes_the_mosaic_frames(blender_run, engine):
-    """Two Cycles frames rendered with "Stained glass the render" on are the engine's
-    mosaics of the same frames rendered with it off."""
+def test_render_post_processing_writes_the_key_frame_animation(blender_run, engine):
+    """Three Cycles frames rendered with "Stained glass the render" on are the engine's
+    key-frame animation of the same frames rendered with it off: key frames 1 and 3, and
+    frame 2 drawn from their sites moved halfway (section 6)."""
     out, results, _ = blender_run
     params = engine.Params(**results["render_params"])
-    raw = [read_png(out / "raw" / f"frame_{i:04d}.png") for i in (1, 2)]
-    mosaic = [read_png(out / "mosaic" / f"frame_{i:04d}.png") for i in (1, 2)]
-    assert not np.array_equal(raw[0], raw[1]), "the scene must move between the frames"
-    for index, (frame, written) in enumerate(zip(raw, mosaic, strict=True), start=1):
-        assert not np.array_equal(frame, written), f"frame {index} was not processed"
-        expected = engine.stained_glass(frame, params)
-        assert_same_picture(written, expected, f"rendered frame {index}")
+    numbers = results["render_frames"]
+    raw = [read_png(out / "raw" / f"frame_{i:04d}.png") for i in numbers]
+    mosaic = [read_png(out / "mosaic" / f"frame_{i:04d}.png") for i in numbers]
+    assert not np.array_equal(raw[0], raw[-1]), "the scene must move between the frames"
+    expected = []
+    with engine.Animator(params, first=0, last=len(raw) - 1) as animator:
+        for index, frame in enumerate(raw):
+            expected += animator.push(index, frame)
+        expected += animator.finish()
+    assert [index for index, _ in expected] == list(range(len(raw)))
+    for number, frame, written, (_, wanted) in zip(numbers, raw, mosaic, expected, strict=True):
+        assert not np.array_equal(frame, written), f"frame {number} was not processed"
+        assert_same_picture(written, wanted, f"rendered frame {number}")
+    # The frame between the key frames is interpolated, not a mosaic of its own.
+    alone = engine.stained_glass(raw[1], params)
+    assert not np.array_equal(mosaic[1], alone), "frame 2 should come from the key frames"
+
+
+def test_rendered_key_frames_keep_their_site_ids(blender_run, engine):
+    """Sites keep their IDs: both key frames start from the same initial sites, and a site
+    of the static background stays where it was (no flicker)."""
+    from vitrail import _animate  # the key-frame steps the Animator runs, one by one
+
+    out, results, _ = blender_run
+    params = engine.Params(**results["render_params"])
+    first, last = (read_png(out / "raw" / f"frame_{i:04d}.png") for i in (1, 3))
+    sites = _animate.initial_sites(first.shape[:2], params)
+    a = _animate.optimize_key_frame(first, sites, params)
+    b = _animate.optimize_key_frame(last, sites, params)
+    assert np.array_equal(a.ids, b.ids)
+    moved = np.hypot(*(a.centres - b.centres).T)
+    assert np.median(moved) < 0.25 * params.cell_size, "most sites stay put between frames"
