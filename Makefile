@@ -6,7 +6,7 @@ PYTHON := $(BIN)/python
 # Kept for the host-adapter fragments in mk/ (they expect VENV and PY).
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: all venv demo test test-oldest bench lint format clean
+.PHONY: all venv gl-deps demo test test-oldest bench lint format clean
 
 all: test
 
@@ -22,8 +22,23 @@ venv: $(STAMP)
 demo: venv
 	$(BIN)/vitrail demo -o vitrail-demo.png
 
+## make gl-deps: Mesa's headless EGL (llvmpipe), so the GL backend's tests run without a
+## GPU; apt-get runs only for what is missing.  Without it those tests skip, saying why.
+GL_DEBS := libegl1 libegl-mesa0 libgl1-mesa-dri
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+gl-deps:
+	@missing=$$(for p in $(GL_DEBS); do \
+		dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q 'ok installed' || echo $$p; \
+	done); \
+	if [ -n "$$missing" ]; then \
+		echo "gl-deps: installing" $$missing; \
+		{ $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get \
+			install -y -qq --no-install-recommends $$missing; } >/dev/null 2>&1 \
+		|| echo "gl-deps: could not install $$missing; the GL tests will be skipped"; \
+	fi
+
 ## make test: install the test dependencies, then run every test.
-test: venv
+test: venv gl-deps
 	$(BIN)/pytest
 
 ## make bench: the benchmark tables (see bench/README.md).

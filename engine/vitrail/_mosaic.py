@@ -23,8 +23,12 @@ def _params(params: Params | None, overrides: dict) -> Params:
 
 
 def _backend(params: Params):
-    # The GL backend (cone drawing) slots in here; see _voronoi.VoronoiBackend.
-    return CpuBackend()
+    # See _voronoi.VoronoiBackend; vitrail.gl imports moderngl only when it makes a context.
+    if params.backend == "cpu":
+        return CpuBackend()
+    from .gl import choose_backend
+
+    return choose_backend(params.backend)
 
 
 def optimize(

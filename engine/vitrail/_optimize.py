@@ -147,6 +147,8 @@ def global_step(
     Returns the best state seen (the approximate estimate can make E_color rise: the
     paper notes the sites may oscillate) and the number of iterations run.
     """
+    if hasattr(backend, "global_step"):  # the GL backend runs the whole step on the GPU
+        return backend.global_step(state, iterations, tolerance, report)
     shape = state.labels.shape
     best_xy, best_e = state.xy.copy(), state.energy
     previous = best_e
@@ -625,7 +627,7 @@ def generate_from(
     history.update(global_iterations=iters, time_global=time.perf_counter() - t0)
     history["global"] = state.energy
     t0 = time.perf_counter()
-    state, record = local_step(
+    state, record = getattr(backend, "local_step", local_step)(
         state, params.local_sweeps, params.local_tolerance, params.seed, report
     )
     history.update(
@@ -648,7 +650,7 @@ def refine(color, alpha, pattern: Pattern, params, backend, report: Reporter) ->
     state = State(ref, xy, backend.labels(xy, ref.shape), params.color_rule)
     history = {"initial": state.energy, "cells": len(xy)}
     t0 = time.perf_counter()
-    state, record = local_step(
+    state, record = getattr(backend, "local_step", local_step)(
         state, params.local_sweeps, params.local_tolerance, params.seed, report
     )
     history.update(

@@ -260,9 +260,13 @@ SCHEMA: tuple[Param, ...] = (
         "backend",
         "choice",
         "Backend",
-        "Where the discrete Voronoi image is computed.",
-        "cpu",
-        choices=(Choice("cpu", "CPU", "numpy and scipy on the processor."),),
+        "Where the discrete Voronoi image and the optimisation are computed.",
+        "auto",
+        choices=(
+            Choice("auto", "Automatic", "The GPU where OpenGL 4.5 can be had, else the CPU."),
+            Choice("cpu", "CPU", "numpy and scipy on the processor."),
+            Choice("gl", "GPU (OpenGL)", "OpenGL 4.5 through moderngl; an error without it."),
+        ),
         group="run",
     ),
     # --- effects (section 5) -------------------------------------------------------------

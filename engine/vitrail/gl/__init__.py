@@ -1,0 +1,18 @@
+"""The OpenGL backend (moderngl, headless through EGL where there is no window).
+
+Importing this package does not import moderngl; making a context does.
+"""
+
+from ._backend import GlBackend
+from ._choose import choose_backend
+from ._context import GlUnavailable, create_context
+from ._device import device, release_device
+
+__all__ = [
+    "GlBackend",
+    "GlUnavailable",
+    "choose_backend",
+    "create_context",
+    "device",
+    "release_device",
+]

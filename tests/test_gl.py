@@ -1,0 +1,194 @@
+"""The GL backend (moderngl, headless EGL; Mesa llvmpipe where there is no GPU).
+
+Skipped, with the reason, where no OpenGL 4.5 context can be made.  Every test checks
+that GL recorded no error and that no GL object was left for the garbage collector.
+"""
+
+import gc
+import logging
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import vitrail
+from vitrail._energy import Reference
+from vitrail._lattice import hex_lattice_sites
+from vitrail._optimize import State, global_step
+from vitrail._progress import Reporter
+from vitrail._voronoi import CpuBackend, brute_force_labels
+
+gl = pytest.importorskip("vitrail.gl")
+
+
+@pytest.fixture(scope="module")
+def dev():
+    try:
+        d = gl.device()
+    except gl.GlUnavailable as e:
+        pytest.skip(f"no OpenGL 4.5 context: {e}")
+    # Objects dropped without release() land in ctx.objects instead of being freed.
+    d.ctx.gc_mode = "context_gc"
+    yield d
+    d.ctx.gc_mode = None
+
+
+@pytest.fixture(autouse=True)
+def no_gl_errors_or_leaks(dev):
+    dev.ctx.clear_errors()
+    yield
+    gc.collect()
+    assert dev.ctx.error == "GL_NO_ERROR"
+    import moderngl
+
+    leaked = [o for o in dev.ctx.objects if not isinstance(o, moderngl.InvalidObject)]
+    names = [type(o).__name__ for o in leaked]
+    for o in leaked:
+        o.release()
+    dev.ctx.objects.clear()  # released ones (InvalidObject) too: ctx.gc() trips on those
+    assert names == [], f"GL objects dropped without release(): {names}"
+
+
+@pytest.fixture
+def backend(dev):
+    return gl.GlBackend(dev)
+
+
+class ExactCpu(CpuBackend):
+    """The CPU backend with the exact tie rule everywhere (the GL backend always has it)."""
+
+    def labels(self, xy, shape, exact_ties=True):
+        return super().labels(xy, shape, True)
+
+
+# --- labels ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_labels_equal_the_cpu_backend(backend, seed):
+    rng = np.random.default_rng(seed)
+    h, w = rng.integers(1, 65, 2)
+    n = int(rng.integers(1, 80))
+    # Sites on a coarse lattice, duplicates included, make many exact ties.
+    step = int(rng.choice([1, 2, 3, 5]))
+    xy = np.stack(
+        [
+            rng.integers(0, (w - 1) // step + 1, n) * step,
+            rng.integers(0, (h - 1) // step + 1, n) * step,
+        ],
+        axis=1,
+    )
+    labels = backend.labels(xy, (h, w))
+    assert labels.dtype == np.int32
+    np.testing.assert_array_equal(labels, CpuBackend().labels(xy, (h, w)))
+    np.testing.assert_array_equal(labels, brute_force_labels(xy, (h, w)))
+
+
+def test_labels_of_far_apart_sites_come_from_the_cpu(backend, caplog):
+    # One site 1200 px from the far end: beyond the cones' depth range (about 1024 px).
+    xy = np.array([[0, 0], [3, 0]])
+    with caplog.at_level(logging.INFO, logger="vitrail.gl"):
+        labels = backend.labels(xy, (1, 1200))
+    np.testing.assert_array_equal(labels, CpuBackend().labels(xy, (1, 1200)))
+    assert "CPU" in caplog.text
+
+
+# --- optimisation ------------------------------------------------------------------------
+
+
+def _start(img, rule, cell=8.0):
+    ref = Reference.from_image(img.astype(np.float32), None)
+    xy = hex_lattice_sites(
+        ref.shape, interval=cell, cells=0, jitter=0.25, seed=0, density=None, density_strength=2
+    )
+    return State(ref, xy, CpuBackend().labels(xy, ref.shape), rule)
+
+
+def test_global_step_moves_the_sites_the_cpu_moves(backend, shapes):
+    # With the same labels (exact ties on both) the GPU's estimate picks the CPU's moves.
+    a, ia = global_step(_start(shapes, "mean"), ExactCpu(), 40, 0.002, Reporter(None))
+    b, ib = global_step(_start(shapes, "mean"), backend, 40, 0.002, Reporter(None))
+    assert ia == ib > 0
+    np.testing.assert_array_equal(a.xy, b.xy)
+    assert b.energy == pytest.approx(a.energy, rel=1e-9)
+
+
+@pytest.mark.parametrize("rule", ["mean", "paper"])
+def test_local_step_is_exact(backend, shapes, rule):
+    state = _start(shapes, rule)
+    start = state.energy
+    state, record = backend.local_step(state, 30, 0.0005, 0, Reporter(None))
+    assert record["moves"] > 0 and record["predicted_energy"] < start
+    np.testing.assert_array_equal(state.labels, CpuBackend().labels(state.xy, state.labels.shape))
+    state.refresh()  # everything from scratch
+    assert record["predicted_energy"] == pytest.approx(state.energy, rel=1e-9, abs=1e-9)
+
+
+def test_both_backends_solve_the_quadrants(quadrants):
+    # Four flat quadrants: any good local optimum with a site in each has no error left.
+    for backend in ("cpu", "gl"):
+        pattern = vitrail.optimize(quadrants, cell_size=20, jitter=0.0, backend=backend)
+        assert pattern.energy == pytest.approx(0.0, abs=1e-9), backend
+
+
+@pytest.mark.parametrize("rule", ["mean", "paper"])
+def test_final_energy_close_to_the_cpu(dev, shapes, rule):
+    # The local step's groups retry stale sites at other times than the CPU's (see
+    # gl/_local.py), so the sites can part ways; E_color stays within the spread the
+    # CPU itself shows between seeds (a few percent at 64x64).
+    img = (shapes * 255).astype(np.uint8)
+    e = {
+        b: vitrail.optimize(img, cell_size=8, color_rule=rule, backend=b).energy
+        for b in ("cpu", "gl")
+    }
+    assert e["gl"] == pytest.approx(e["cpu"], rel=0.1)
+
+
+# --- choosing ----------------------------------------------------------------------------
+
+
+def test_schema_offers_auto_cpu_gl():
+    p = vitrail._schema.schema_param("backend")
+    assert p.nicks == ("auto", "cpu", "gl") and p.default == "auto"
+
+
+def test_auto_falls_back_with_one_log_line(monkeypatch, caplog):
+    from vitrail.gl import _choose
+
+    def fail(*a, **k):
+        raise gl.GlUnavailable(f"no EGL display (test); {gl._context.FIX}")
+
+    monkeypatch.setattr("vitrail.gl._backend.device", fail)
+    monkeypatch.setattr(_choose, "_told", False)
+    with caplog.at_level(logging.INFO, logger="vitrail.gl"):
+        for _ in range(3):
+            assert isinstance(_choose.choose_backend("auto"), CpuBackend)
+    assert len(caplog.records) == 1 and "no EGL display" in caplog.text
+    with pytest.raises(vitrail.ParamError, match="backend: 'gl' cannot be used here.*apt-get"):
+        _choose.choose_backend("gl")
+
+
+def test_engine_works_without_moderngl(tmp_path):
+    code = (
+        "import sys; sys.modules['moderngl'] = None\n"
+        "import numpy as np, vitrail\n"
+        "img = np.zeros((16, 16, 3), np.uint8); img[:, 8:] = 255\n"
+        "assert len(vitrail.optimize(img, cell_size=6, backend='auto')) > 1\n"
+        "try:\n"
+        "    vitrail.optimize(img, cell_size=6, backend='gl')\n"
+        "except vitrail.ParamError as e:\n"
+        "    assert 'moderngl is not installed' in str(e), e\n"
+        "else:\n"
+        "    raise AssertionError('gl without moderngl did not raise')\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=tmp_path)
+
+
+def test_cli_has_backend_option(capsys):
+    from vitrail.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["mosaic", "--help"])
+    out = capsys.readouterr().out
+    assert "--backend {auto,cpu,gl}" in out
