@@ -20,7 +20,7 @@ import bpy
 from bpy.app.handlers import persistent
 
 from . import pixels, properties
-from .vitrail import Animator, ParamError
+from .vitrail import Animator, KeyFrames, ParamError
 from .vitrail import stained_glass as engine_stained_glass
 
 __all__ = ["FrameSequence", "process_still", "register", "unregister", "written_path"]
@@ -101,15 +101,29 @@ class FrameSequence:
     The engine's :class:`vitrail.Animator` gets the frames in order and gives back the
     mosaics as they are ready: a frame between two key frames waits for the next key frame
     (``key_every``), so it is rewritten a few frames later, and :meth:`finish` writes the
-    rest.  Frames are numbered by their place in the job (frame_start, +frame_step, ...),
-    so a frame step other than 1 still gives consecutive frames to the engine.
+    rest.  Frames are numbered by their place in the scene's range (frame_start,
+    +frame_step, ...), so a frame step other than 1 still gives consecutive frames to the
+    engine, and a job that starts on a key frame inside the range (a render farm's chunk)
+    gives exactly the frames of a whole render there.  A job that starts elsewhere
+    (``blender -b -f 5``) starts its own key frames at its first frame.
     """
 
-    def __init__(self, params, frame_start: int, frame_end: int, frame_step: int) -> None:
-        self.first = frame_start
+    def __init__(
+        self, params, frame_start: int, frame_end: int, frame_step: int, frame: int
+    ) -> None:
         self.step = max(frame_step, 1)
-        last = (frame_end - frame_start) // self.step
-        self.animator = Animator(params, first=0, last=last)
+        on_range = frame >= frame_start and (frame - frame_start) % self.step == 0
+        self.first = frame_start if on_range else frame
+        index = (frame - self.first) // self.step
+        last = max((frame_end - self.first) // self.step, index)
+        if KeyFrames(params.key_every, 0, last).is_key(index):
+            self.animator = Animator(params, first=0, last=last, start=index)
+        else:
+            _log(
+                f"frame {frame} is not a key frame of frames {frame_start}-{frame_end}: "
+                "key frames start from it, so these frames differ from a whole render's"
+            )
+            self.animator = Animator(params, first=index, last=last)
         self.pending: dict[int, tuple[str, pixels.Encoding]] = {}
 
     def push(self, frame: int, path: str, *, keep_alpha: bool) -> None:
@@ -172,7 +186,7 @@ def _on_write(scene, *_) -> None:
         sequence = _JOB.get("sequence")
         if sequence is None:
             sequence = _JOB["sequence"] = FrameSequence(
-                params, scene.frame_start, scene.frame_end, scene.frame_step
+                params, scene.frame_start, scene.frame_end, scene.frame_step, frame
             )
         keep_alpha = scene.render.image_settings.color_mode == "RGBA"
         sequence.push(frame, path, keep_alpha=keep_alpha)

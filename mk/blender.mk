@@ -10,7 +10,7 @@ BLENDER_BUILD := build/blender
 # Downloaded wheels live outside the clone, shared between clones and never committed.
 VITRAIL_WHEELS ?= $(HOME)/.cache/vitrail/wheels
 
-.PHONY: blender-venv blender-zip test-blender
+.PHONY: blender-venv blender-zip test-blender bench-blender blender-docs-picture
 
 $(BLENDER_STAMP): mk/blender.mk
 	$(BLENDER_PY) -m venv $(BLENDER_VENV)
@@ -28,3 +28,11 @@ blender-zip: $(BLENDER_STAMP)
 ## make test-blender: build, install as a user would and test the extension in headless Blender.
 test-blender: blender-zip
 	VITRAIL_BLENDER_ZIP_DIR=$(BLENDER_BUILD) $(BLENDER_BIN)/pytest -p no:cacheprovider tests/blender
+
+## make bench-blender: the operator's time on a 4096x4096 image in headless Blender.
+bench-blender: blender-zip
+	$(BLENDER_BIN)/python tests/blender/bench_operator.py $(BLENDER_BUILD)/vitrail-*-linux_x64.zip --size 4096
+
+## make blender-docs-picture: render docs/img/blender.png (a Cycles scene, plain and stained).
+blender-docs-picture: blender-zip
+	$(BLENDER_BIN)/python tests/blender/make_docs_picture.py $(BLENDER_BUILD)/vitrail-*-linux_x64.zip docs/img/blender.png

@@ -218,13 +218,14 @@ def bad_parameters(results: dict) -> None:
         results["errors"]["color_rule"] = str(error)
 
 
-def keep_raw_frames(raw: Path):
+def keep_raw_frames(raw: Path, written):
     """A render_write handler, run before the add-on's, that copies each frame as Cycles
-    wrote it: the exact input of the post-processing (two renders may differ in a bit)."""
+    wrote it (``written(scene)`` is its path): the exact input of the post-processing, as
+    two renders may differ in a bit."""
     raw.mkdir(parents=True, exist_ok=True)
 
     def copy(scene, *_):
-        path = Path(scene.render.frame_path(frame=scene.frame_current))
+        path = Path(written(scene))
         shutil.copyfile(path, raw / path.name)
 
     bpy.app.handlers.render_write.insert(0, copy)
@@ -253,15 +254,39 @@ def render(out: Path, results: dict) -> None:
     settings.use_render = True
     for name, value in RENDER_PARAMS.items():
         setattr(settings, name, value)
-    copy = keep_raw_frames(out / "raw")
+    copy = keep_raw_frames(out / "raw", lambda s: s.render.frame_path(frame=s.frame_current))
     started = time.perf_counter()
     try:
         bpy.ops.render.render(animation=True)
     finally:
         bpy.app.handlers.render_write.remove(copy)
     results["render_seconds"] = time.perf_counter() - started
+    # A still with write_still: one mosaic, written where Blender wrote the render.
+    scene.frame_current = 2
+    scene.render.filepath = str(out / "still" / "still.png")
+    copy = keep_raw_frames(out / "raw", lambda s: bpy.path.abspath(s.render.filepath))
+    try:
+        bpy.ops.render.render(write_still=True)
+    finally:
+        bpy.app.handlers.render_write.remove(copy)
     results["render_params"] = RENDER_PARAMS
     results["render_frames"] = list(range(RENDER_FRAMES[0], RENDER_FRAMES[1] + 1))
+
+
+def partial_range(module, out: Path, results: dict) -> None:
+    """A job that starts between key frames (``blender -b -f 2``, or frames 2-3 of 1-3)."""
+    partial = out / "partial"
+    partial.mkdir()
+    params = module.api.to_params(RENDER_PARAMS)
+    sequence = None
+    for frame in (2, 3):
+        path = partial / f"frame_{frame:04d}.png"
+        shutil.copyfile(out / "raw" / path.name, path)
+        if sequence is None:
+            sequence = module.render.FrameSequence(params, *RENDER_FRAMES, 1, frame)
+        sequence.push(frame, str(path), keep_alpha=False)
+    sequence.finish()
+    results["partial_frames"] = [2, 3]
 
 
 def main() -> int:
@@ -281,6 +306,7 @@ def main() -> int:
     modal_path(module, results)
     bad_parameters(results)
     render(out, results)
+    partial_range(module, out, results)
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return 0
 

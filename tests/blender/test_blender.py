@@ -188,6 +188,27 @@ def test_render_post_processing_writes_the_key_frame_animation(blender_run, engi
     assert not np.array_equal(mosaic[1], alone), "frame 2 should come from the key frames"
 
 
+def test_still_render_with_write_still_is_one_mosaic(blender_run, engine):
+    out, results, _ = blender_run
+    raw = read_png(out / "raw" / "still.png")
+    written = read_png(out / "still" / "still.png")
+    expected = engine.stained_glass(raw, engine.Params(**results["render_params"]))
+    assert_same_picture(written, expected, "still render")
+
+
+def test_a_job_starting_between_key_frames_starts_its_own(blender_run, engine):
+    """Frames 2-3 of 1-3 with key frames every 2: 2 is no key frame, so the job's key frames
+    start there; both frames are still written, as the animation of those two frames."""
+    out, results, _ = blender_run
+    params = engine.Params(**results["render_params"])
+    raw = [read_png(out / "raw" / f"frame_{i:04d}.png") for i in results["partial_frames"]]
+    with engine.Animator(params, first=1, last=2) as animator:
+        expected = animator.push(1, raw[0]) + animator.push(2, raw[1]) + animator.finish()
+    for number, (_, wanted) in zip(results["partial_frames"], expected, strict=True):
+        written = read_png(out / "partial" / f"frame_{number:04d}.png")
+        assert_same_picture(written, wanted, f"partial job frame {number}")
+
+
 def test_rendered_key_frames_keep_their_site_ids(blender_run, engine):
     """Sites keep their IDs: both key frames start from the same initial sites, and a site
     of the static background stays where it was (no flicker)."""
