@@ -192,3 +192,60 @@ def test_cli_has_backend_option(capsys):
         main(["mosaic", "--help"])
     out = capsys.readouterr().out
     assert "--backend {auto,cpu,gl}" in out
+
+
+# --- effects -----------------------------------------------------------------------------
+
+
+def _distance_to_edges(pattern, params, scale):
+    """Per output pixel, how far its centre is from a cell edge or a lead band's edge."""
+    from vitrail._diagram import voronoi_diagram
+    from vitrail._render import _half_widths, output_shape, render_labels
+    from vitrail.gl._render import _edge_lines
+
+    d = voronoi_diagram(pattern.centres, pattern.shape)
+    h_out, w_out = output_shape(pattern.shape, scale)
+    sx, sy = w_out / pattern.shape[1], h_out / pattern.shape[0]
+    inward, offset = _edge_lines(d.vertices * np.array([sx, sy]), d.counts)
+    half = _half_widths(d, pattern.colors.astype(np.float64), params, np.sqrt(sx * sy))
+    cell = render_labels(pattern, scale, diagram=d).reshape(-1)
+    yy, xx = np.mgrid[0:h_out, 0:w_out]
+    p = np.stack([xx.reshape(-1) + 0.5, yy.reshape(-1) + 0.5], axis=1)
+    dist = (inward[cell] * p[:, None, :]).sum(axis=2) - offset[cell]
+    valid = np.arange(d.vertices.shape[1])[None, :] < d.counts[cell][:, None]
+    near = np.minimum(np.abs(dist), np.where(half[cell] > 0, np.abs(dist - half[cell]), np.inf))
+    return np.where(valid, near, np.inf).min(axis=1).reshape(h_out, w_out)
+
+
+@pytest.mark.parametrize(
+    "effects",
+    [
+        {"lead_width": 0.0, "lead_contrast": 0.0, "glass_variation": 0.0},
+        {},  # the defaults: lead of equation 2, Gouraud glass, border lead
+        {"output_scale": 2.0, "glass_variation": 0.2},
+    ],
+)
+def test_effects_differ_from_the_cpu_only_along_antialiased_edges(dev, shapes, effects):
+    from vitrail._render import render_mosaic
+    from vitrail.gl import render_mosaic as render_gl
+
+    pattern = vitrail.optimize((shapes * 255).astype(np.uint8), cell_size=10, backend="cpu")
+    params = pattern.params.replace(**effects)
+    cpu, _ = render_mosaic(pattern, params)
+    gpu, alpha = render_gl(pattern, params, dev=dev)
+    assert gpu.shape == cpu.shape and gpu.dtype == np.float32 and alpha is None
+    diff = np.abs(gpu - cpu).max(axis=2)
+    near = _distance_to_edges(pattern, params, params.output_scale)
+    # A pixel box reaches 0.71 px from its centre: beyond that only the Gouraud shading
+    # at the samples (not the centre) differs, by about a grey level at most.
+    assert diff[near > 0.75].max() < 5e-3
+    assert (diff > 0.02).mean() < 0.3
+
+
+def test_render_with_backend_gl_draws_on_the_gpu(dev, shapes):
+    img = (shapes * 255).astype(np.uint8)
+    pattern = vitrail.optimize(img, cell_size=10, backend="cpu")
+    out_gl = vitrail.render(pattern, backend="gl", like=img)
+    out_cpu = vitrail.render(pattern, backend="cpu", like=img)
+    assert out_gl.shape == img.shape and out_gl.dtype == np.uint8
+    assert 0 < np.mean(out_gl != out_cpu) < 0.3  # anti-aliasing only

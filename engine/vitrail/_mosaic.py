@@ -115,7 +115,12 @@ def render(
     is given, an array in ``like``'s dtype and channel layout.
     """
     p = _params(params if params is not None else pattern.params, overrides)
-    color, alpha = render_mosaic(pattern, p, p.output_scale)
+    if p.backend == "gl":  # effects on the GPU; auto keeps the CPU's exact seams
+        from .gl import render_effects
+
+        color, alpha = render_effects(pattern, p, p.output_scale)
+    else:
+        color, alpha = render_mosaic(pattern, p, p.output_scale)
     if like is not None:
         _, _, layout = to_working(like[:1, :1] if like.ndim >= 2 else like)
         return from_working(color, alpha, layout)

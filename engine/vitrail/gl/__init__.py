@@ -4,9 +4,10 @@ Importing this package does not import moderngl; making a context does.
 """
 
 from ._backend import GlBackend
-from ._choose import choose_backend
+from ._choose import choose_backend, render_effects
 from ._context import GlUnavailable, create_context
 from ._device import device, release_device
+from ._render import render_mosaic
 
 __all__ = [
     "GlBackend",
@@ -15,4 +16,6 @@ __all__ = [
     "create_context",
     "device",
     "release_device",
+    "render_effects",
+    "render_mosaic",
 ]
