@@ -205,6 +205,82 @@ def modal_path(module, results: dict) -> None:
     }
 
 
+def schema_properties(module, results: dict) -> None:
+    """Every schema parameter is a property of the operator and of the scene settings,
+    with the schema's label, help, default, slider range and choices."""
+    from bl_ext.user_default.vitrail.vitrail import SCHEMA
+
+    mismatches = []
+    owners = {
+        "operator": bpy.ops.image.vitrail_stained_glass.get_rna_type(),
+        "settings": bpy.types.Scene.bl_rna.properties["vitrail"].fixed_type,
+    }
+    for owner_name, rna in owners.items():
+        for param in SCHEMA:
+            prop = rna.properties.get(param.name)
+            if prop is None:
+                mismatches.append(f"{owner_name}: no property {param.name}")
+                continue
+            if prop.name != param.label or not prop.description.startswith(param.help):
+                mismatches.append(f"{owner_name}.{param.name}: label or help differ")
+            if param.kind == "choice":
+                nicks = [item.identifier for item in prop.enum_items]
+                if nicks != list(param.nicks) or prop.default != param.default:
+                    mismatches.append(f"{owner_name}.{param.name}: choices {nicks}")
+            elif param.kind in ("int", "float"):
+                # Blender stores float properties as float32.
+                for what, theirs, ours in (
+                    ("default", prop.default, param.default),
+                    ("soft min", prop.soft_min, param.soft_minimum),
+                    ("soft max", prop.soft_max, param.soft_maximum),
+                ):
+                    if ours is not None and abs(theirs - ours) > 1e-6 * max(1.0, abs(ours)):
+                        mismatches.append(f"{owner_name}.{param.name}: {what} {theirs}")
+    results["schema_mismatches"] = mismatches
+    results["schema_names"] = [p.name for p in SCHEMA]
+
+
+class RecordingLayout:
+    """Stands in for a UILayout: records what a draw() asks for (no UI headless)."""
+
+    def __init__(self, calls: list) -> None:
+        self.calls = calls
+
+    def __getattr__(self, name):
+        return lambda *args, **kwargs: self._call(name, args, kwargs)
+
+    def __setattr__(self, name, value) -> None:
+        object.__setattr__(self, name, value)
+
+    def _call(self, name, args, kwargs):
+        self.calls.append((name, args, kwargs))
+        if name == "panel":
+            return RecordingLayout(self.calls), RecordingLayout(self.calls)
+        if name == "prop" and not hasattr(args[0], args[1]):
+            raise AttributeError(f"draw() shows a property {args[1]!r} that does not exist")
+        if name == "operator":
+            return SimpleNamespace()
+        return RecordingLayout(self.calls)
+
+
+def panels_draw(module, results: dict) -> None:
+    calls = []
+    scene = bpy.context.scene
+    image = bpy.data.images[CHELSEA.name]
+    context = SimpleNamespace(scene=scene, space_data=SimpleNamespace(image=image))
+    for panel in (
+        bpy.types.IMAGE_PT_vitrail_stained_glass,
+        bpy.types.RENDER_PT_vitrail_stained_glass,
+    ):
+        drawer = SimpleNamespace(layout=RecordingLayout(calls))
+        for method in ("draw_header", "draw"):
+            if hasattr(panel, method):
+                getattr(panel, method)(drawer, context)
+    module.operators.menu_entry(SimpleNamespace(layout=RecordingLayout(calls)), context)
+    results["panel_props"] = sorted({c[1][1] for c in calls if c[0] == "prop"})
+    results["panel_operators"] = sorted({c[1][0] for c in calls if c[0] == "operator"})
+
+
 def bad_parameters(results: dict) -> None:
     results["errors"] = {
         "cell_size": error_of(image_name=CHELSEA.name, cell_size=0.5),
@@ -304,6 +380,8 @@ def main() -> int:
     alpha_image(out, results)
     script_function(module, results)
     modal_path(module, results)
+    schema_properties(module, results)
+    panels_draw(module, results)
     bad_parameters(results)
     render(out, results)
     partial_range(module, out, results)

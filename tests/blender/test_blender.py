@@ -155,6 +155,20 @@ def test_escape_cancels_and_leaves_the_image_alone(blender_run):
     assert cancel["no_output"]
 
 
+def test_properties_are_generated_from_the_schema(blender_run):
+    _, results, _ = blender_run
+    assert results["schema_mismatches"] == []
+    assert "cell_size" in results["schema_names"] and "key_every" in results["schema_names"]
+
+
+def test_panels_show_every_parameter_and_the_operator(blender_run):
+    _, results, _ = blender_run
+    shown = set(results["panel_props"])
+    assert set(results["schema_names"]) <= shown
+    assert {"replace_source", "use_render"} <= shown
+    assert results["panel_operators"] == ["image.vitrail_stained_glass"]
+
+
 def test_bad_parameters_give_a_readable_report(blender_run):
     _, results, _ = blender_run
     errors = results["errors"]
