@@ -158,6 +158,7 @@ class IMAGE_OT_vitrail_stained_glass(bpy.types.Operator):
         if event.type == "ESC" and event.value == "PRESS":
             worker.cancel.set()
             self._status(context, "Stained glass: cancelling...")
+            return {"RUNNING_MODAL"}  # Esc is ours while the run lasts
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         if worker.is_alive():

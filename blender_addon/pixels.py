@@ -57,6 +57,12 @@ class ImagePixelsError(ValueError):
 
 def flat(image) -> np.ndarray:
     """``image.pixels`` as one float32 array (bottom row first)."""
+    if image.type in {"RENDER_RESULT", "COMPOSITING"}:
+        raise ImagePixelsError(
+            f"Blender does not give add-ons the pixels of {image.name!r}; save it "
+            "(Image > Save As) and open the saved file, or tick Stained glass the render "
+            "in the render properties"
+        )
     # len(image.pixels) loads the image if needed; a missing file gives 0.
     count = len(image.pixels)
     width, height = image.size

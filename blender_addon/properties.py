@@ -167,5 +167,6 @@ OPERATOR_PROPERTIES = {
         name="Replace the source",
         description="Write the mosaic into the source image instead of a new image",
         default=False,
+        options={"SKIP_SAVE"},
     ),
 }

@@ -337,6 +337,7 @@ def render(out: Path, results: dict) -> None:
     finally:
         bpy.app.handlers.render_write.remove(copy)
     results["render_seconds"] = time.perf_counter() - started
+    results["render_result_error"] = error_of(image_name="Render Result")
     # A still with write_still: one mosaic, written where Blender wrote the render.
     scene.frame_current = 2
     scene.render.filepath = str(out / "still" / "still.png")

@@ -9,6 +9,7 @@ Skipped where ``bpy`` is not installed (the main venv); ``make test-blender`` ma
 with ``bpy==5.0.1`` and the zip.
 """
 
+import importlib.metadata
 import importlib.util
 import json
 import os
@@ -82,10 +83,12 @@ def assert_same_picture(actual: np.ndarray, expected: np.ndarray, what: str, ato
 
 def test_installed_from_the_zip_with_its_own_scipy(blender_run):
     _, results, log = blender_run
-    assert results["blender"] == "5.0.1"
+    assert results["blender"] == importlib.metadata.version("bpy")  # 5.0.1 in make's venv
     assert 'Installed "vitrail"' in log
     # scipy came from the wheel in the zip (Blender's extension site-packages), not the venv.
     assert "/extensions/.local/" in results["scipy"]["file"]
+    python = "python{}.{}".format(*sys.version_info[:2])
+    assert f"/{python}/site-packages/scipy/" in results["scipy"]["file"]
     assert results["pil_blocked"], "the add-on ran with Pillow and pypng unimportable"
 
 
@@ -176,6 +179,8 @@ def test_bad_parameters_give_a_readable_report(blender_run):
     assert "lead_width: -1.0 is outside the allowed range 0 to 100" in errors["lead_width"]
     assert "there is no image named 'no such image'" in errors["image_name"]
     assert "median" in errors["color_rule"] and "mean" in errors["color_rule"]
+    # Python never sees the Render Result's pixels; say so instead of "no pixels".
+    assert "does not give add-ons the pixels of 'Render Result'" in results["render_result_error"]
 
 
 def test_render_post_processing_writes_the_key_frame_animation(blender_run, engine):
