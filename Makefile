@@ -45,6 +45,7 @@ test: venv gl-deps
 bench: venv
 	$(PYTHON) bench/bench_engine.py
 	$(PYTHON) bench/bench_effects.py
+	$(PYTHON) bench/bench_gpu.py --quick
 
 lint: venv
 	$(BIN)/ruff check engine tests bench gimp_plugin blender_addon packaging

@@ -133,16 +133,26 @@ def test_both_backends_solve_the_quadrants(quadrants):
 
 
 @pytest.mark.parametrize("rule", ["mean", "paper"])
-def test_final_energy_close_to_the_cpu(dev, shapes, rule):
+def test_final_energy_close_to_the_cpu(dev, rule):
     # The local step's groups retry stale sites at other times than the CPU's (see
-    # gl/_local.py), so the sites can part ways; E_color stays within the spread the
-    # CPU itself shows between seeds (a few percent at 64x64).
-    img = (shapes * 255).astype(np.uint8)
-    e = {
-        b: vitrail.optimize(img, cell_size=8, color_rule=rule, backend=b).energy
-        for b in ("cpu", "gl")
-    }
-    assert e["gl"] == pytest.approx(e["cpu"], rel=0.1)
+    # gl/_local.py), so the sites part ways and each run ends in another local optimum;
+    # one seed's E_color spreads by a few percent at 64x64 (on the CPU alone too), the
+    # mean over seeds stays within 3 %.
+    from importlib import resources
+
+    from PIL import Image
+
+    with resources.as_file(resources.files("vitrail") / "data" / "chelsea.png") as path:
+        img = np.asarray(Image.open(path).convert("RGB").resize((64, 64), Image.LANCZOS))
+    ratios = []
+    for seed in range(4):
+        e = {
+            b: vitrail.optimize(img, cell_size=8, color_rule=rule, backend=b, seed=seed).energy
+            for b in ("cpu", "gl")
+        }
+        ratios.append(e["gl"] / e["cpu"])
+    assert np.all(np.abs(np.array(ratios) - 1) < 0.1), ratios
+    assert abs(np.mean(ratios) - 1) < 0.03, ratios
 
 
 # --- choosing ----------------------------------------------------------------------------
@@ -167,6 +177,23 @@ def test_auto_falls_back_with_one_log_line(monkeypatch, caplog):
     assert len(caplog.records) == 1 and "no EGL display" in caplog.text
     with pytest.raises(vitrail.ParamError, match="backend: 'gl' cannot be used here.*apt-get"):
         _choose.choose_backend("gl")
+
+
+def test_auto_leaves_software_rasterisers_to_gl(dev, monkeypatch, caplog):
+    from vitrail.gl import _choose
+
+    monkeypatch.setattr(_choose, "_told", False)
+    with caplog.at_level(logging.INFO, logger="vitrail.gl"):
+        auto = _choose.choose_backend("auto")
+        _choose.choose_backend("auto")
+    assert isinstance(_choose.choose_backend("gl"), gl.GlBackend)
+    if _choose.is_software(dev.ctx.info["GL_RENDERER"]):
+        assert isinstance(auto, CpuBackend)
+        assert len(caplog.records) == 1 and "software rasteriser" in caplog.text
+    else:
+        assert isinstance(auto, gl.GlBackend) and not caplog.records
+    assert _choose.is_software("llvmpipe (LLVM 15.0.6, 256 bits)")
+    assert not _choose.is_software("NVIDIA H100 PCIe/PCIe/SSE2")
 
 
 def test_engine_works_without_moderngl(tmp_path):

@@ -263,7 +263,7 @@ SCHEMA: tuple[Param, ...] = (
         "Where the discrete Voronoi image and the optimisation are computed.",
         "auto",
         choices=(
-            Choice("auto", "Automatic", "The GPU where OpenGL 4.5 can be had, else the CPU."),
+            Choice("auto", "Automatic", "The GPU where it has OpenGL 4.5, else the CPU."),
             Choice("cpu", "CPU", "numpy and scipy on the processor."),
             Choice("gl", "GPU (OpenGL)", "OpenGL 4.5 through moderngl; an error without it."),
         ),

@@ -8,7 +8,7 @@ from .._schema import ParamError
 from .._voronoi import CpuBackend
 from ._context import GlUnavailable
 
-__all__ = ["choose_backend", "render_effects"]
+__all__ = ["choose_backend", "is_software", "render_effects"]
 
 log = logging.getLogger("vitrail.gl")
 
@@ -20,8 +20,23 @@ def _unavailable(e: GlUnavailable) -> ParamError:
 _told = False
 
 
+# Renderers that rasterise on the CPU cores: slower than the CPU backend (bench/bench_gpu.py).
+SOFTWARE_RENDERERS = ("llvmpipe", "softpipe", "swrast", "swiftshader", "lavapipe")
+
+
+def is_software(renderer: str) -> bool:
+    """Whether the GL renderer string names a software rasteriser (Mesa's llvmpipe...)."""
+    name = renderer.lower()
+    return any(s in name for s in SOFTWARE_RENDERERS)
+
+
 def choose_backend(name: str):
     """The backend for the ``backend`` parameter's value ``name`` (auto, cpu or gl).
+
+    ``auto`` takes the GPU when an OpenGL 4.5 context can be made on real graphics
+    hardware; a software rasteriser (Mesa's llvmpipe on a machine without a GPU) runs the
+    same shaders on the CPU cores, slower than the CPU backend, so ``auto`` leaves it to
+    ``gl`` (which the tests use).  Falling back is logged once.
 
     Raises
     ------
@@ -35,14 +50,20 @@ def choose_backend(name: str):
     try:
         from ._backend import GlBackend
 
-        return GlBackend()
+        backend = GlBackend()
     except GlUnavailable as e:
         if name == "gl":
             raise _unavailable(e) from None
-        if not _told:
-            log.info("vitrail: using the CPU backend: %s", e)
-            _told = True
-        return CpuBackend()
+        why = str(e)
+    else:
+        renderer = backend.ctx.info["GL_RENDERER"]
+        if name == "gl" or not is_software(renderer):
+            return backend
+        why = f"OpenGL here is {renderer}, a software rasteriser (slower); backend='gl' uses it"
+    if not _told:
+        log.info("vitrail: using the CPU backend: %s", why)
+        _told = True
+    return CpuBackend()
 
 
 def render_effects(pattern, params, scale: float):

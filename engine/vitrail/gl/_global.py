@@ -36,11 +36,10 @@ def global_step(backend, state, iterations: int, tolerance: float, report: Repor
         gpu.cell_sums()
         for it in range(iterations):
             report("global step", it / max(iterations, 1))
-            estimate["radius"].value = int(np.floor(gpu.reach)) + 1
             gpu.bind()
             best.bind_to_storage_buffer(6)
             gain.bind_to_storage_buffer(7)
-            estimate.run((n + 7) // 8)
+            estimate.run(n)
             backend.ctx.memory_barrier()
             j = np.frombuffer(best.read(), np.int32)
             g = np.frombuffer(gain.read(), np.float64)

@@ -39,6 +39,7 @@ class Session:
         self.Q = res.buffer(reserve=8 * n)
         self.colors = res.buffer(reserve=8 * n * c)
         self.cell_e = res.buffer(reserve=8 * n)
+        self.radius = res.buffer(reserve=4 * n)  # each cell's farthest pixel (cell_sums)
         self.reach = 0.0
 
     def bind(self) -> None:
@@ -48,6 +49,7 @@ class Session:
         self.cones.sites.bind_to_storage_buffer(0)
         for k, buf in enumerate((self.W, self.S, self.Q, self.colors, self.cell_e), start=1):
             buf.bind_to_storage_buffer(k)
+        self.radius.bind_to_storage_buffer(8)
 
     def program(self, name: str, **defines: int):
         """Compute program ``name`` for this run's channels and colour rule, size set."""

@@ -2,81 +2,91 @@
 // The global step's estimate (section 4.2): the change of E_color of every site and each
 // of its 8 moves, assuming the cell moves with its site without changing shape, from the
 // 3x3 neighbourhood of each pixel.  The same sums as vitrail._optimize._estimate_moves,
-// gathered per site (8 invocations a site, one a move) instead of scattered per pixel,
-// so no floating-point atomics are needed; then the best move of each site.  Only the
-// best move and its gain come back to the CPU.  Like the CPU's, the scan adds in single
-// precision (an estimate needs no more); the recolouring term of the paper's rule, a
-// difference of large sums, is taken in double.
-layout(local_size_x = 8, local_size_y = 8) in;
+// gathered per site instead of scattered per pixel, so no floating-point atomics are
+// needed: one work group a site, its invocations sharing the window (the cell plus one
+// pixel, the cell's radius coming from cell_sums), then a fixed reduction tree, so the
+// sums come out the same every run.  Then the best move of each site: only that and its
+// gain come back to the CPU.  Like the CPU's, the scan adds in single precision (an
+// estimate needs no more); the recolouring term of the paper's rule, a difference of
+// large sums, is taken in double.
+layout(local_size_x = 64) in;
 #include "common"
 
 layout(std430, binding = 6) writeonly buffer Best { int best[]; };
 layout(std430, binding = 7) writeonly buffer Gain { double gain[]; };
+layout(std430, binding = 8) readonly buffer Radius { int cell_radius[]; };
 
 uniform int count;
-uniform int radius;   // reach + 1: a pixel a cell can take is within one pixel of it
 
-shared double dE[8][8];
+shared float partial[8][64];
 
 // Squared error, per unit weight, of pixel colour r against cell m's colour.
 float sqf(vec3 r, int m) {
     vec3 d = r - vec3(load3(m, true));
     return dot(d, d);
 }
-shared bool ok[8][8];
 
 void main() {
-    int j = int(gl_LocalInvocationID.x);
-    int k = int(gl_LocalInvocationID.y);
-    int i = int(gl_WorkGroupID.x) * 8 + k;
-    bool live = i < count;
-    float acc = 0.0;
-    double recolor = 0.0;
-    bool valid = false;
-    if (live) {
-        ivec2 s = sites[i];
-        ivec2 d = MOVES[j];
-        ivec2 t = s + d;
-        valid = inside(t);
-        dvec3 cnew64 = color_at(clamp(t, ivec2(0), size - 1));
-        vec3 cnew = vec3(cnew64);
-        ivec2 lo = max(s - radius, ivec2(0));
-        ivec2 hi = min(s + radius, size - 1);
-        for (int y = lo.y; y <= hi.y; ++y) {
-            for (int x = lo.x; x <= hi.x; ++x) {
-                ivec2 p = ivec2(x, y);
-                int own = texelFetch(labels, p, 0).r - 1;
-                int src = label_at(p - d);   // p joins src's cell when src moves by d
-                bool enter = src == i && own != i;
-                bool leave = own == i && src != i && src >= 0;
-                if (!enter && !leave) continue;
-                vec4 texel = texelFetch(reference, p, 0);
-                float w = texel.a;
-                vec3 r = CHANNELS == 1 ? vec3(texel.r, 0.0, 0.0) : texel.rgb;
-                if (RULE_PAPER == 0) {
-                    // p goes from own to src: the same change whichever of the two moves.
-                    acc += w * sqf(r, src) - w * sqf(r, own);
-                } else if (enter) {
-                    acc += w * dot(r - cnew, r - cnew) - w * sqf(r, own);
-                } else {
-                    acc += w * (sqf(r, src) - dot(r - cnew, r - cnew));
-                }
+    int i = int(gl_WorkGroupID.x);
+    int lane = int(gl_LocalInvocationID.x);
+    if (i >= count) return;  // the whole group leaves together
+    ivec2 s = sites[i];
+    int radius = cell_radius[i] + 1;  // a pixel the cell can take is next to it
+    ivec2 lo = max(s - radius, ivec2(0));
+    ivec2 hi = min(s + radius, size - 1);
+    ivec2 extent = hi - lo + 1;
+    vec3 cnew[8];
+    for (int j = 0; j < 8; ++j) cnew[j] = vec3(color_at(clamp(s + MOVES[j], ivec2(0), size - 1)));
+    float acc[8] = float[8](0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for (int k = lane; k < extent.x * extent.y; k += 64) {
+        ivec2 p = lo + ivec2(k % extent.x, k / extent.x);
+        int own = texelFetch(labels, p, 0).r - 1;
+        int src[8];
+        bool any = false;
+        for (int j = 0; j < 8; ++j) {
+            src[j] = label_at(p - MOVES[j]);  // p joins src's cell when src moves by d_j
+            any = any || ((src[j] == i) != (own == i) && src[j] >= 0);
+        }
+        if (!any) continue;
+        vec4 texel = texelFetch(reference, p, 0);
+        float w = texel.a;
+        vec3 r = CHANNELS == 1 ? vec3(texel.r, 0.0, 0.0) : texel.rgb;
+        float e_own = w * sqf(r, own);
+        for (int j = 0; j < 8; ++j) {
+            bool enter = src[j] == i && own != i;
+            bool leave = own == i && src[j] != i && src[j] >= 0;
+            if (RULE_PAPER == 0) {
+                // p goes from own to src: the same change whichever of the two moves.
+                if (enter || leave) acc[j] += w * sqf(r, src[j]) - e_own;
+            } else if (enter) {
+                acc[j] += w * dot(r - cnew[j], r - cnew[j]) - e_own;
+            } else if (leave) {
+                acc[j] += w * (sqf(r, src[j]) - dot(r - cnew[j], r - cnew[j]));
             }
         }
-        if (RULE_PAPER == 1) {
-            // The moved site takes the colour under its new pixel, for its whole cell.
-            recolor = energy_with(W[i], load3(i, false), Q[i], cnew64) - cell_e[i];
-        }
     }
-    dE[k][j] = double(acc) + recolor;
-    ok[k][j] = valid;
+    for (int j = 0; j < 8; ++j) partial[j][lane] = acc[j];
     barrier();
-    if (live && j == 0) {
+    for (int half_size = 32; half_size > 0; half_size /= 2) {
+        if (lane < half_size) {
+            for (int j = 0; j < 8; ++j) partial[j][lane] += partial[j][lane + half_size];
+        }
+        barrier();
+    }
+    if (lane == 0) {
         int b = -1;
-        for (int m = 0; m < 8; ++m) {
-            if (ok[k][m] && (b < 0 || dE[k][m] < dE[k][b])) b = m;
+        double bestd = 0.0;
+        for (int j = 0; j < 8; ++j) {
+            ivec2 t = s + MOVES[j];
+            if (!inside(t)) continue;
+            double d = double(partial[j][0]);
+            if (RULE_PAPER == 1) {
+                // The moved site takes the colour under its new pixel, for its whole cell.
+                d += energy_with(W[i], load3(i, false), Q[i], color_at(t)) - cell_e[i];
+            }
+            if (b < 0 || d < bestd) { b = j; bestd = d; }
         }
         best[i] = b;
-        gain[i] = b >= 0 ? dE[k][b] : 0.0;
+        gain[i] = bestd;
     }
 }
