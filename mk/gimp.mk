@@ -1,5 +1,6 @@
 # GIMP 3 plug-in: build the bundle, install it, and test it in real GIMP 3.
-# Included from the top Makefile, which defines VENV and PY.
+# Included from the top Makefile (-include mk/*.mk), which defines VENV, PY (a Python to run
+# stdlib-only scripts with) and STAMP (the venv's install stamp, when it has one).
 #
 #   make gimp-plugin    build/gimp/: the plug-in folder with the engine inside, and a zip
 #   make install-gimp   install it into your GIMP 3 profile (Linux)
@@ -22,5 +23,6 @@ install-gimp: gimp-plugin
 gimp-root:
 	VITRAIL_CACHE=$(VITRAIL_CACHE) VITRAIL_GIMP_ROOT=$(VITRAIL_GIMP_ROOT) sh tests/gimp/build-root.sh
 
-test-gimp: gimp-root
-	VITRAIL_GIMP_ROOT=$(VITRAIL_GIMP_ROOT) $(PY) -m pytest tests/gimp
+# pytest comes from the project's venv; $(STAMP) makes sure it is installed.
+test-gimp: gimp-root $(STAMP)
+	VITRAIL_GIMP_ROOT=$(VITRAIL_GIMP_ROOT) $(VENV)/bin/python -m pytest tests/gimp

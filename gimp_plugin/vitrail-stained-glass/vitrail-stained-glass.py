@@ -58,6 +58,17 @@ def _result(procedure, status, message=None):
 # --- progress ------------------------------------------------------------------------------
 
 
+# Where each engine stage sits on the bar.  The engine reports each stage's own fraction
+# (0 to 1 per stage); a stage this table does not know fills the whole bar.
+FILTER_STAGES = {
+    "initial sites": (0.0, 0.05),
+    "global step": (0.05, 0.45),
+    "local step": (0.45, 0.95),
+    "drawing glass and lead": (0.95, 1.0),
+}
+REFINE_STAGES = {"local step": (0.0, 0.95), "drawing glass and lead": (0.95, 1.0)}
+
+
 class Progress:
     """The engine's ``progress(stage, fraction)`` on GIMP's progress bar, stage name as text.
 
@@ -66,8 +77,8 @@ class Progress:
     here (GIMP ends the plug-in), so this never asks the engine to stop.
     """
 
-    def __init__(self, title, part=0, parts=1):
-        self.title, self.part, self.parts = title, part, parts
+    def __init__(self, title, stages, part=0, parts=1):
+        self.title, self.stages, self.part, self.parts = title, stages, part, parts
         self.stage, self.last = None, 0.0
 
     def __call__(self, stage, fraction):
@@ -77,7 +88,9 @@ class Progress:
         now = time.monotonic()
         if now - self.last >= 0.05 or fraction >= 1.0:
             self.last = now
-            Gimp.progress_update((self.part + min(max(fraction, 0.0), 1.0)) / self.parts)
+            lo, hi = self.stages.get(stage, (0.0, 1.0))
+            done = lo + (hi - lo) * min(max(fraction, 0.0), 1.0)
+            Gimp.progress_update((self.part + done) / self.parts)
         return True
 
 
@@ -209,9 +222,10 @@ def _apply(image, done, options, interactive, keep_selection_out=False):
             saved = Gimp.Selection.save(image)
             Gimp.Selection.none(image)
         try:
-            for region, pattern, mosaic in done:
-                _place(image, region, mosaic, options["output"], new_layers, new_images,
-                       interactive)
+            for region, _pattern, mosaic in done:
+                _place(
+                    image, region, mosaic, options["output"], new_layers, new_images, interactive
+                )
         finally:
             if saved is not None:
                 image.select_item(Gimp.ChannelOps.REPLACE, saved)
@@ -231,11 +245,18 @@ def _apply(image, done, options, interactive, keep_selection_out=False):
 # --- the two procedures -------------------------------------------------------------------
 
 
+def _digits(a):
+    """Decimals a float's spin button shows: enough for small values like tolerances."""
+    span = (a.soft_maximum or 0.0) - (a.soft_minimum or 0.0)
+    return 2 if span >= 10 else 3 if span >= 1 else 4
+
+
 def _dialog(procedure, config, args, title):
     import gi
 
     gi.require_version("GimpUi", "3.0")
-    from gi.repository import GimpUi
+    gi.require_version("Gtk", "3.0")
+    from gi.repository import GimpUi, Gtk
 
     GimpUi.init(BINARY)
     dialog = GimpUi.ProcedureDialog.new(procedure, config, title)
@@ -244,16 +265,34 @@ def _dialog(procedure, config, args, title):
         if a.kind in ("int", "float") and a.soft_minimum is not None and a.soft_maximum is not None:
             entry = dialog.get_scale_entry(a.name, 1.0)
             entry.set_bounds(float(a.soft_minimum), float(a.soft_maximum), False)
-    frames = []
+            if a.kind == "float":
+                entry.set_digits(_digits(a))
+                entry.get_spin_button().set_width_chars(_digits(a) + 4)
+    # One frame per schema group.  Animation parameters stay arguments (scripts may pass
+    # them, nothing breaks) but mean nothing for a still image, so the dialog leaves them
+    # out; path arguments have no dialog widget in GIMP 3.0.
+    frames = {}
     for group, title_text in GROUP_TITLES.items():
         names = [a.name for a in args if a.group == group and a.kind != "path"]
-        if not names:
+        if not names or group == "animation":
             continue
         dialog.fill_box(f"{group}-box", names)
         dialog.get_label(f"{group}-title", title_text, False, False)
         dialog.fill_frame(f"{group}-frame", f"{group}-title", False, f"{group}-box")
-        frames.append(f"{group}-frame")
-    dialog.fill(frames)
+        frames[group] = f"{group}-frame"
+    # Two columns: how the cells are made | how they look and where they go.
+    left = [frames[g] for g in ("pattern", "run") if g in frames]
+    right = [frames[g] for g in ("effects", "output") if g in frames]
+    if left and right:
+        dialog.fill_box("left-column", left)
+        dialog.fill_box("right-column", right)
+        columns = dialog.fill_box("columns", ["left-column", "right-column"])
+        columns.set_orientation(Gtk.Orientation.HORIZONTAL)
+        columns.set_spacing(12)
+        columns.set_homogeneous(True)
+        dialog.fill(["columns"])
+    else:
+        dialog.fill(left + right)
     ok = dialog.run()
     dialog.destroy()
     return ok
@@ -290,9 +329,9 @@ def run_filter(procedure, run_mode, image, drawables, config, data):
     failed = _engine_or_error(procedure)
     if failed:
         return failed
-    import vitrail
-
     from vitrail_gimp import pixels
+
+    import vitrail
 
     get = arguments.reader(config, FILTER_ARGUMENTS)
     try:
@@ -316,7 +355,7 @@ def run_filter(procedure, run_mode, image, drawables, config, data):
         done = []
         for i, region in enumerate(regions):
             source = pixels.read(region.drawable, region.box)
-            progress = Progress("Stained glass", i, len(regions))
+            progress = Progress("Stained glass", FILTER_STAGES, i, len(regions))
             if layout is not None:
                 if tuple(layout.shape) != source.shape[:2]:
                     raise CallingError(
@@ -339,7 +378,8 @@ def run_filter(procedure, run_mode, image, drawables, config, data):
     except Exception as e:
         traceback.print_exc()
         return _result(
-            procedure, Gimp.PDBStatusType.EXECUTION_ERROR,
+            procedure,
+            Gimp.PDBStatusType.EXECUTION_ERROR,
             f"Stained glass failed: {type(e).__name__}: {e}",
         )
     finally:
@@ -354,8 +394,10 @@ def _sites_path_of(image, path):
 
     def record_of(p):
         parasite = p.get_parasite(sites_path.PARASITE_NAME)
-        return None if parasite is None else sites_path.SitesRecord.from_bytes(
-            bytes(parasite.get_data())
+        return (
+            None
+            if parasite is None
+            else sites_path.SitesRecord.from_bytes(bytes(parasite.get_data()))
         )
 
     if path is not None:
@@ -387,7 +429,7 @@ def _strokes(image, path):
         strokes = []
         for s in stroke_ids:
             _, points, closed = path.stroke_get_points(s)
-            strokes.append(list(zip(points[2::6], points[3::6])))
+            strokes.append(list(zip(points[2::6], points[3::6], strict=True)))
     return stroke_ids, strokes
 
 
@@ -399,9 +441,9 @@ def run_refine(procedure, run_mode, image, drawables, config, data):
     failed = _engine_or_error(procedure)
     if failed:
         return failed
-    import vitrail
-
     from vitrail_gimp import pixels, sites_path
+
+    import vitrail
 
     get = arguments.reader(config, REFINE_ARGUMENTS)
     options = arguments.host_values(REFINE_ARGUMENTS, get)
@@ -423,8 +465,11 @@ def run_refine(procedure, run_mode, image, drawables, config, data):
             ox, oy = record.origin
             h, w = pattern.shape
             box = pixels.Box(ox - dx, oy - dy, w, h)
-            if box.x < 0 or box.y < 0 or box.x + w > drawable.get_width() or (
-                box.y + h > drawable.get_height()
+            if (
+                box.x < 0
+                or box.y < 0
+                or box.x + w > drawable.get_width()
+                or (box.y + h > drawable.get_height())
             ):
                 raise CallingError(
                     f"The sites path covers {w}x{h} pixels at ({ox}, {oy}), which is not "
@@ -453,7 +498,7 @@ def run_refine(procedure, run_mode, image, drawables, config, data):
     Gimp.progress_init(title)
     try:
         source = pixels.read(drawable, region.box)
-        progress = Progress("Refining stained glass")
+        progress = Progress("Refining stained glass", REFINE_STAGES)
         refined = vitrail.refine(source, pattern, params, progress=progress)
         progress("drawing glass and lead", 1.0)
         mosaic = vitrail.render(refined, params, like=source)
@@ -477,7 +522,8 @@ def run_refine(procedure, run_mode, image, drawables, config, data):
     except Exception as e:
         traceback.print_exc()
         return _result(
-            procedure, Gimp.PDBStatusType.EXECUTION_ERROR,
+            procedure,
+            Gimp.PDBStatusType.EXECUTION_ERROR,
             f"Refining the stained glass failed: {type(e).__name__}: {e}",
         )
     finally:
@@ -496,8 +542,8 @@ class StainedGlass(Gimp.PlugIn):
         return [FILTER, REFINE]
 
     def do_create_procedure(self, name):
-        run, args = (run_filter, FILTER_ARGUMENTS) if name == FILTER else (
-            run_refine, REFINE_ARGUMENTS
+        run, args = (
+            (run_filter, FILTER_ARGUMENTS) if name == FILTER else (run_refine, REFINE_ARGUMENTS)
         )
         procedure = Gimp.ImageProcedure.new(self, name, Gimp.PDBProcType.PLUGIN, run, None)
         procedure.set_image_types("RGB*, GRAY*")

@@ -72,8 +72,12 @@ def build(out: Path) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=REPO / "build" / "gimp",
-                        help="output folder (default: build/gimp in the repository)")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=REPO / "build" / "gimp",
+        help="output folder (default: build/gimp in the repository)",
+    )
     args = parser.parse_args(argv)
     archive = build(args.out)
     print(f"built {args.out / PLUGIN} and {archive}")

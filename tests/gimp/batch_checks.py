@@ -18,7 +18,13 @@ import tempfile
 import time
 import traceback
 
+import gi
 import numpy as np
+
+gi.require_version("Gimp", "3.0")
+gi.require_version("Gegl", "0.4")
+gi.require_version("Babl", "0.1")
+from gi.repository import Babl, Gegl, Gimp, Gio  # noqa: E402
 
 OUT = os.environ["VITRAIL_TEST_OUT"]
 PLUGIN_DIR = os.environ["VITRAIL_PLUGIN_DIR"]
@@ -32,7 +38,7 @@ REFINE = "plug-in-vitrail-refine-from-path"
 W, H = 64, 48
 # Small, fast and still a real optimisation: a few dozen cells, a few iterations each.
 PARAMS = dict(cell_size=12.0, global_iterations=4, local_sweeps=3, seed=3)
-pdb = Gimp.get_pdb()  # noqa: F821 (given by the batch interpreter)
+pdb = Gimp.get_pdb()
 results = []
 
 
@@ -46,13 +52,20 @@ def check(fn):
         detail = fn()
         results.append({"name": name, "ok": True, "detail": detail or ""})
     except Exception as e:
-        results.append({
-            "name": name, "ok": False, "detail": f"{type(e).__name__}: {e}",
-            "traceback": traceback.format_exc(),
-        })
+        results.append(
+            {
+                "name": name,
+                "ok": False,
+                "detail": f"{type(e).__name__}: {e}",
+                "traceback": traceback.format_exc(),
+            }
+        )
     results[-1]["seconds"] = round(time.monotonic() - started, 2)
-    print(f"[vitrail check] {name}: {'ok' if results[-1]['ok'] else 'FAILED'} "
-          f"{results[-1]['detail']}", flush=True)
+    print(
+        f"[vitrail check] {name}: {'ok' if results[-1]['ok'] else 'FAILED'} "
+        f"{results[-1]['detail']}",
+        flush=True,
+    )
     return fn
 
 
@@ -74,8 +87,9 @@ def picture(channels, w=W, h=H):
     opaque on the left, half on the right, with a fully transparent strip."""
     rng = np.random.default_rng(7)
     y, x = np.mgrid[0:h, 0:w].astype(np.float32)
-    quad = np.array([[0.9, 0.2, 0.1], [0.1, 0.6, 0.9], [0.95, 0.85, 0.2], [0.2, 0.3, 0.25]],
-                    np.float32)
+    quad = np.array(
+        [[0.9, 0.2, 0.1], [0.1, 0.6, 0.9], [0.95, 0.85, 0.2], [0.2, 0.3, 0.25]], np.float32
+    )
     q = (y >= h // 2).astype(int) * 2 + (x >= w // 2).astype(int)
     rgb = quad[q] * (0.8 + 0.2 * x[..., None] / w) + rng.normal(0, 0.02, (h, w, 3))
     rgb = np.clip(rgb, 0, 1).astype(np.float32)
@@ -83,23 +97,28 @@ def picture(channels, w=W, h=H):
     colour = rgb if channels >= 3 else grey
     if channels in (2, 4):
         alpha = np.where(x < w // 2, 1.0, 0.5).astype(np.float32)
-        alpha[:, w - 6:] = 0.0
+        alpha[:, w - 6 :] = 0.0
         colour = np.concatenate([colour, alpha[..., None]], axis=2)
     return np.ascontiguousarray(colour, np.float32)
 
 
 def fmt_of(drawable):
     gray, alpha = drawable.is_gray(), drawable.has_alpha()
-    return {(False, False): "R'G'B' float", (False, True): "R'G'B'A float",
-            (True, False): "Y' float", (True, True): "Y'A float"}[(gray, alpha)]
+    return {
+        (False, False): "R'G'B' float",
+        (False, True): "R'G'B'A float",
+        (True, False): "Y' float",
+        (True, True): "Y'A float",
+    }[(gray, alpha)]
 
 
 def pixels_of(drawable, x=0, y=0, w=None, h=None):
     w = drawable.get_width() if w is None else w
     h = drawable.get_height() if h is None else h
     fmt = fmt_of(drawable)
-    raw = drawable.get_buffer().get(Gegl.Rectangle.new(x, y, w, h), 1.0, fmt,  # noqa: F821
-                                    Gegl.AbyssPolicy.CLAMP)  # noqa: F821
+    raw = drawable.get_buffer().get(
+        Gegl.Rectangle.new(x, y, w, h), 1.0, fmt, Gegl.AbyssPolicy.CLAMP
+    )
     return np.frombuffer(raw, np.float32).reshape(h, w, -1).copy()
 
 
@@ -107,13 +126,15 @@ def new_image(kind, w=W, h=H):
     """A new image of ``kind`` holding :func:`picture`; returns (image, layer, pixels as
     GIMP stores them, read back as float)."""
     base, ltype, precision, channels, _ = KINDS[kind]
-    image = Gimp.Image.new_with_precision(  # noqa: F821
-        w, h, getattr(Gimp.ImageBaseType, base), getattr(Gimp.Precision, precision))  # noqa: F821
-    layer = Gimp.Layer.new(image, "photo", w, h, getattr(Gimp.ImageType, ltype),  # noqa: F821
-                           100.0, Gimp.LayerMode.NORMAL)  # noqa: F821
+    image = Gimp.Image.new_with_precision(
+        w, h, getattr(Gimp.ImageBaseType, base), getattr(Gimp.Precision, precision)
+    )
+    layer = Gimp.Layer.new(
+        image, "photo", w, h, getattr(Gimp.ImageType, ltype), 100.0, Gimp.LayerMode.NORMAL
+    )
     image.insert_layer(layer, None, 0)
     buffer = layer.get_buffer()
-    buffer.set(Gegl.Rectangle.new(0, 0, w, h), fmt_of(layer), picture(channels, w, h).tobytes())  # noqa: F821
+    buffer.set(Gegl.Rectangle.new(0, 0, w, h), fmt_of(layer), picture(channels, w, h).tobytes())
     buffer.flush()
     return image, layer, pixels_of(layer)
 
@@ -124,17 +145,17 @@ def run(name, image, drawables, **args):
     if proc is None:
         raise AssertionError(f"{name} is not in the PDB")
     cfg = proc.create_config()
-    cfg.set_property("run-mode", Gimp.RunMode.NONINTERACTIVE)  # noqa: F821
+    cfg.set_property("run-mode", Gimp.RunMode.NONINTERACTIVE)
     cfg.set_property("image", image)
     cfg.set_core_object_array("drawables", drawables)
     for key, value in args.items():
         if isinstance(value, str) and key in ("load-sites", "save-sites"):
-            value = Gio.File.new_for_path(value)  # noqa: F821
+            value = Gio.File.new_for_path(value)
         cfg.set_property(key, value)
     res = proc.run(cfg)
     status = res.index(0)
     # The error's message is the second return value (get_last_error is this process's own).
-    message = str(res.index(1)) if status != Gimp.PDBStatusType.SUCCESS and res.length() > 1 else ""  # noqa: F821
+    message = str(res.index(1)) if status != Gimp.PDBStatusType.SUCCESS and res.length() > 1 else ""
     return status.value_nick, message
 
 
@@ -156,14 +177,17 @@ def assert_close(got, want, tol, what):
     diff = float(np.abs(got.astype(np.float64) - want).max())
     if diff > tol + 1e-6:
         bad = int((np.abs(got - want) > tol + 1e-6).any(axis=-1).sum())
-        raise AssertionError(f"{what}: {bad} pixels differ, by up to {diff:.6f} (tolerance {tol:.6f})")
+        raise AssertionError(
+            f"{what}: {bad} pixels differ, by up to {diff:.6f} (tolerance {tol:.6f})"
+        )
     return diff
 
 
 def engine_ready():
     try:
-        vitrail.optimize(np.zeros((8, 8, 3), np.float32), cell_size=4, global_iterations=1,
-                         local_sweeps=1)
+        vitrail.optimize(
+            np.zeros((8, 8, 3), np.float32), cell_size=4, global_iterations=1, local_sweeps=1
+        )
         return True
     except NotImplementedError:
         return False
@@ -175,8 +199,9 @@ READY = engine_ready()
 def expect_pending(status, message):
     """While the engine's optimiser is missing, the filter must fail cleanly, saying why."""
     if status != "execution-error" or "NotImplementedError" not in message:
-        raise AssertionError(f"expected EXECUTION_ERROR naming NotImplementedError, got "
-                             f"{status}: {message}")
+        raise AssertionError(
+            f"expected EXECUTION_ERROR naming NotImplementedError, got {status}: {message}"
+        )
     return "engine optimiser not there yet: EXECUTION_ERROR as expected"
 
 
@@ -210,7 +235,7 @@ def check_registered():
                 # GIMP 3.0.4 drops colour defaults between processes; the plug-in puts the
                 # schema's back (restore_color_defaults) and the pixel checks see it.
                 continue
-            data = bytes(default.get_bytes(Babl.format("R'G'B' u8")).get_data())  # noqa: F821
+            data = bytes(default.get_bytes(Babl.format("R'G'B' u8")).get_data())
             default = "#" + data[:3].hex()
         if p.kind in ("int", "float"):
             if p.minimum is not None and spec.minimum != p.minimum:
@@ -219,15 +244,21 @@ def check_registered():
                 problems.append(f"{name} maximum {spec.maximum} != {p.maximum}")
         if p.kind == "choice":
             nicks = [c.nick for c in p.choices]
-            choice = Gimp.param_spec_choice_get_choice(spec)  # noqa: F821
+            choice = Gimp.param_spec_choice_get_choice(spec)
             if default != p.default or not all(choice.is_valid(n) for n in nicks):
                 problems.append(f"{name} choices differ")
         elif default != p.default:
             problems.append(f"{name} default {default!r} != {p.default!r}")
         if not spec.get_nick() or not spec.get_blurb():
             problems.append(f"{name} has no label or help")
-    for extra in ("output", "density-source", "density-channel", "sites-path", "load-sites",
-                  "save-sites"):
+    for extra in (
+        "output",
+        "density-source",
+        "density-channel",
+        "sites-path",
+        "load-sites",
+        "save-sites",
+    ):
         if extra not in specs:
             problems.append(f"{extra} missing")
     if problems:
@@ -284,7 +315,7 @@ def check_selection():
     what it was, and inside is the engine's mosaic of the box alone."""
     image, layer, before = new_image("rgb8")
     x, y, w, h = 10, 6, 36, 30
-    image.select_rectangle(Gimp.ChannelOps.REPLACE, x, y, w, h)  # noqa: F821
+    image.select_rectangle(Gimp.ChannelOps.REPLACE, x, y, w, h)
     status, message = run(FILTER, image, [layer], **filter_args())
     if not READY:
         return expect_pending(status, message)
@@ -292,12 +323,14 @@ def check_selection():
         raise AssertionError(f"{status}: {message}")
     after = pixels_of(layer)
     outside = np.ones((H, W), bool)
-    outside[y:y + h, x:x + w] = False
+    outside[y : y + h, x : x + w] = False
     if not np.array_equal(after[outside], before[outside]):
-        raise AssertionError(f"{int((after[outside] != before[outside]).any(-1).sum())} "
-                             "pixels outside the selection changed")
-    _, want = reference(before[y:y + h, x:x + w])
-    diff = assert_close(after[y:y + h, x:x + w], want, 0.5 / 255, "inside the selection")
+        raise AssertionError(
+            f"{int((after[outside] != before[outside]).any(-1).sum())} "
+            "pixels outside the selection changed"
+        )
+    _, want = reference(before[y : y + h, x : x + w])
+    diff = assert_close(after[y : y + h, x : x + w], want, 0.5 / 255, "inside the selection")
     return f"outside untouched, inside max difference {diff:.2e}"
 
 
@@ -318,6 +351,29 @@ def check_new_layer():
     _, want = reference(before)
     diff = assert_close(pixels_of(layers[0]), want, 0.5 / 255, "new layer")
     return f"new layer '{layers[0].get_name()}' above, max difference {diff:.2e}"
+
+
+@check
+def check_new_image():
+    """Result in a new image, at Output scale 2: a new image twice the size, of the same
+    kind, holding the engine's mosaic; the photo's image is untouched."""
+    image, layer, before = new_image("rgba8")
+    known = {i.get_id() for i in Gimp.get_images()}
+    status, message = run(
+        FILTER, image, [layer], **filter_args(**{"output": "new-image", "output-scale": 2.0})
+    )
+    if status != "success":
+        raise AssertionError(f"{status}: {message}")
+    new = [i for i in Gimp.get_images() if i.get_id() not in known]
+    if len(new) != 1:
+        raise AssertionError(f"{len(new)} new images")
+    result = new[0].get_layers()[0]
+    if not np.array_equal(pixels_of(layer), before) or len(image.get_layers()) != 1:
+        raise AssertionError("the photo's image changed")
+    _, want = reference(before, output_scale=2.0)
+    diff = assert_close(pixels_of(result), want, 0.5 / 255, "new image")
+    new[0].delete()
+    return f"{result.get_width()}x{result.get_height()} new image, max difference {diff:.2e}"
 
 
 @check
@@ -343,17 +399,21 @@ def check_several_drawables():
 def check_density_channel():
     """A channel as the density map gives the engine's mosaic for that density."""
     image, layer, before = new_image("rgb8")
-    black = Gegl.Color.new("black")  # noqa: F821
-    channel = Gimp.Channel.new(image, "density", W, H, 100.0, black)  # noqa: F821
+    black = Gegl.Color.new("black")
+    channel = Gimp.Channel.new(image, "density", W, H, 100.0, black)
     image.insert_channel(channel, None, 0)
     mask = np.zeros((H, W), np.float32)
     mask[:, : W // 2] = 1.0
     buf = channel.get_buffer()
-    buf.set(Gegl.Rectangle.new(0, 0, W, H), "Y float", mask.tobytes())  # noqa: F821
+    buf.set(Gegl.Rectangle.new(0, 0, W, H), "Y float", mask.tobytes())
     buf.flush()
     image.set_selected_layers([layer])
-    status, message = run(FILTER, image, [layer], **filter_args(
-        **{"density-source": "channel", "density-channel": channel}))
+    status, message = run(
+        FILTER,
+        image,
+        [layer],
+        **filter_args(**{"density-source": "channel", "density-channel": channel}),
+    )
     if not READY:
         return expect_pending(status, message)
     if status != "success":
@@ -369,7 +429,7 @@ def check_density_selection():
     """The selection as the density map: the whole layer is processed and the selection is
     the same afterwards."""
     image, layer, before = new_image("rgb8")
-    image.select_rectangle(Gimp.ChannelOps.REPLACE, 0, 0, W // 2, H)  # noqa: F821
+    image.select_rectangle(Gimp.ChannelOps.REPLACE, 0, 0, W // 2, H)
     status, message = run(FILTER, image, [layer], **filter_args(**{"density-source": "selection"}))
     if not READY:
         return expect_pending(status, message)
@@ -379,7 +439,7 @@ def check_density_selection():
     mask[:, : W // 2] = 1.0
     _, want = reference(before, density=mask)
     diff = assert_close(pixels_of(layer), want, 0.5 / 255, "density from selection")
-    bounds = Gimp.Selection.bounds(image)  # noqa: F821
+    bounds = Gimp.Selection.bounds(image)
     if tuple(bounds)[1:] != (True, 0, 0, W // 2, H):
         raise AssertionError(f"selection afterwards: {tuple(bounds)}")
     if len(image.get_channels()) != 0:
@@ -396,16 +456,26 @@ def check_bad_arguments():
     with open(not_a_layout, "w") as f:
         f.write('{"hello": 1}')
     small = os.path.join(OUT, "small-layout.json")
-    vitrail.Pattern(shape=(10, 10), ids=[1], xy=[[5, 5]], colors=[[1, 0, 0]], alpha=None,
-                    params=vitrail.Params()).save(small)
+    vitrail.Pattern(
+        shape=(10, 10),
+        ids=[1],
+        xy=[[5, 5]],
+        colors=[[1, 0, 0]],
+        alpha=None,
+        params=vitrail.Params(),
+    ).save(small)
     # (A layout file that does not exist never reaches the plug-in: GIMP refuses it first.)
     cases = {
         "output scale on the layer": (filter_args(**{"output-scale": 2.0}), "Output scale"),
-        "not a layout file": (filter_args(**{"load-sites": not_a_layout}),
-                              "not a vitrail site layout"),
+        "not a layout file": (
+            filter_args(**{"load-sites": not_a_layout}),
+            "not a vitrail site layout",
+        ),
         "layout of another size": (filter_args(**{"load-sites": small}), "10x10"),
-        "density channel not given": (filter_args(**{"density-source": "channel"}),
-                                      "Density channel"),
+        "density channel not given": (
+            filter_args(**{"density-source": "channel"}),
+            "Density channel",
+        ),
     }
     seen = []
     for what, (args, words) in cases.items():
@@ -430,8 +500,12 @@ def check_sites_path_refine():
     image, layer, before = new_image("rgb8")
     tmp = tempfile.mkdtemp(prefix="vitrail-", dir=OUT)
     first, second = os.path.join(tmp, "first.json"), os.path.join(tmp, "second.json")
-    status, message = run(FILTER, image, [layer], **filter_args(
-        **{"sites-path": True, "save-sites": first, "output": "new-layer"}))
+    status, message = run(
+        FILTER,
+        image,
+        [layer],
+        **filter_args(**{"sites-path": True, "save-sites": first, "output": "new-layer"}),
+    )
     if not READY:
         return expect_pending(status, message)
     if status != "success":
@@ -447,6 +521,16 @@ def check_sites_path_refine():
     anchors = [tuple(path.stroke_get_points(s)[1][2:4]) for s in strokes]
     if not np.allclose(np.array(anchors), pattern.centres):
         raise AssertionError("anchors are not at the site centres")
+    # The path keeps its layout through an XCF file, so refining works after reopening.
+    xcf = os.path.join(tmp, "sites.xcf")
+    Gimp.file_save(Gimp.RunMode.NONINTERACTIVE, image, Gio.File.new_for_path(xcf), None)
+    reopened = Gimp.file_load(Gimp.RunMode.NONINTERACTIVE, Gio.File.new_for_path(xcf))
+    kept = reopened.get_paths()[0].get_parasite("vitrail-sites")
+    if kept is None or bytes(kept.get_data()) != bytes(
+        path.get_parasite("vitrail-sites").get_data()
+    ):
+        raise AssertionError("the sites path lost its layout in the XCF file")
+    reopened.delete()
 
     # Delete the third site's anchor: its stroke goes away, as with the Paths tool.
     path.remove_stroke(strokes[2])
@@ -472,7 +556,7 @@ def check_sites_path_refine():
     strokes = path.get_strokes()
     path.stroke_translate(strokes[0], 3.0, 2.0)
     x, y = 5.5, 40.5
-    path.stroke_new_from_points(Gimp.PathStrokeType.BEZIER, [x, y] * 3, False)  # noqa: F821
+    path.stroke_new_from_points(Gimp.PathStrokeType.BEZIER, [x, y] * 3, False)
     third = os.path.join(tmp, "third.json")
     status, message = run(REFINE, image, [layer], **{"save-sites": third})
     if status != "success":
@@ -480,8 +564,10 @@ def check_sites_path_refine():
     again = vitrail.Pattern.load(third)
     if len(again) != len(refined) + 1 or again.ids[-1] != refined.ids[-1] + 1:
         raise AssertionError(f"{len(again)} cells after adding one to {len(refined)}")
-    return (f"{len(pattern)} sites -> {len(refined)} after deleting one -> {len(again)} "
-            f"after moving one and adding one; refine max difference {diff:.2e}")
+    return (
+        f"{len(pattern)} sites -> {len(refined)} after deleting one -> {len(again)} "
+        f"after moving one and adding one; refine max difference {diff:.2e}"
+    )
 
 
 @check
@@ -490,8 +576,11 @@ def check_load_sites():
     image, layer, before = new_image("rgb8")
     layout = os.path.join(OUT, "layout.json")
     pattern = vitrail.Pattern(
-        shape=(H, W), ids=np.arange(1, 5), xy=[[8, 8], [50, 10], [12, 40], [52, 36]],
-        colors=[[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0]], alpha=None,
+        shape=(H, W),
+        ids=np.arange(1, 5),
+        xy=[[8, 8], [50, 10], [12, 40], [52, 36]],
+        colors=[[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0]],
+        alpha=None,
         params=vitrail.Params(**PARAMS),
     )
     pattern.save(layout)
@@ -504,31 +593,39 @@ def check_load_sites():
 
 
 @check
-def check_undo_group_closed():
-    """The plug-in leaves no undo group open, on success or failure: a later group can be
-    started and ended at the top level (GIMP would warn on stderr otherwise)."""
-    image, layer, _ = new_image("rgb8")
-    run(FILTER, image, [layer], **filter_args(**{"output-scale": 2.0}))
-    run(FILTER, image, [layer], **filter_args(**{"load-sites": os.path.join(OUT, "layout.json")}))
-    if not image.undo_is_enabled():
-        raise AssertionError("undo was left disabled")
-    return "undo enabled, groups balanced"
-
-
-@check
 def check_big_image_timing():
-    """End-to-end time of the filter on a large image (only when asked for)."""
+    """End-to-end times on a large image (only when asked for): the filter with default
+    parameters and a sites path, a refine after deleting one anchor, and the engine alone
+    in this process, so the difference is what GIMP and the plug-in add."""
     size = os.environ.get("VITRAIL_BIG_IMAGE")
     if not size:
         return "skipped (set VITRAIL_BIG_IMAGE=WxH)"
     w, h = map(int, size.lower().split("x"))
-    image, layer, _ = new_image("rgb8", w, h)
+    image, layer, before = new_image("rgb8", w, h)
     started = time.monotonic()
-    status, message = run(FILTER, image, [layer], **{"seed": 1})
-    seconds = time.monotonic() - started
+    status, message = run(
+        FILTER, image, [layer], **{"seed": 1, "sites-path": True, "output": "new-layer"}
+    )
+    filter_s = time.monotonic() - started
     if status != "success":
-        raise AssertionError(f"{status}: {message}")
-    return f"{w}x{h} ({w * h / 1e6:.1f} Mpx), default parameters: {seconds:.1f} s end to end"
+        raise AssertionError(f"filter: {status}: {message}")
+    path = image.get_paths()[0]
+    cells = len(path.get_strokes())
+    path.remove_stroke(path.get_strokes()[0])
+    started = time.monotonic()
+    status, message = run(REFINE, image, [layer], **{"output": "new-layer"})
+    refine_s = time.monotonic() - started
+    if status != "success":
+        raise AssertionError(f"refine: {status}: {message}")
+    started = time.monotonic()
+    params = vitrail.Params(seed=1)
+    vitrail.render(vitrail.optimize(before, params), params, like=before)
+    engine_s = time.monotonic() - started
+    return (
+        f"{w}x{h} ({w * h / 1e6:.1f} Mpx), default parameters, {cells} cells: filter with "
+        f"sites path {filter_s:.1f} s end to end (engine alone {engine_s:.1f} s); refine "
+        f"after deleting one anchor {refine_s:.1f} s"
+    )
 
 
 with open(os.path.join(OUT, "results.json.part"), "w") as f:

@@ -55,17 +55,23 @@ class Session:
     def install(self, profile: str = "profile") -> str:
         """Build the bundle, install it into ``profile``; returns the installed folder."""
         bundle = self.host_dir / "bundle"
-        subprocess.run([sys.executable, str(REPO / "packaging" / "gimp" / "build.py"),
-                        "--out", str(bundle)], check=True, capture_output=True)
-        done = self.chroot(["sh", self.inside("bundle", "install.sh")],
-                           env={"GIMP3_DIRECTORY": self.inside(profile)})
+        subprocess.run(
+            [sys.executable, str(REPO / "packaging" / "gimp" / "build.py"), "--out", str(bundle)],
+            check=True,
+            capture_output=True,
+        )
+        done = self.chroot(
+            ["sh", self.inside("bundle", "install.sh")],
+            env={"GIMP3_DIRECTORY": self.inside(profile)},
+        )
         if done.returncode != 0:
             raise RuntimeError(f"install.sh failed:\n{done.stdout}\n{done.stderr}")
         return self.inside(profile, "plug-ins", PLUGIN)
 
-    def batch(self, script: Path, profile: str = "profile", env=None, timeout=600):
-        """Run ``script`` in gimp-console's Python batch interpreter; returns the process
-        (exit status 0 when the script ran, 64 when it raised)."""
+    def batch(self, script: Path, profile: str = "profile", env=None, timeout=600, gui=False):
+        """Run ``script`` in GIMP's Python batch interpreter; returns the process (exit
+        status 0 when the script ran, 64 when it raised).  ``gui`` runs the full GIMP on a
+        virtual display (xvfb-run) instead of gimp-console."""
         shutil.copy(script, self.host_dir / script.name)
         out = self.host_dir / "out"
         out.mkdir(exist_ok=True)
@@ -76,10 +82,23 @@ class Session:
         }
         environment.update(env or {})
         code = f'exec(open("{self.inside(script.name)}").read())'
-        return self.chroot(
-            ["gimp-console-3.0", "-i", "--batch-interpreter=python-fu-eval", "-b", code,
-             "--quit"], env=environment, timeout=timeout,
-        )
+        batch = ["--batch-interpreter=python-fu-eval", "-b", code, "--quit"]
+        if gui:
+            # A fresh profile opens the welcome dialog, which would sit over the image.
+            (self.host_dir / profile).mkdir(exist_ok=True)
+            (self.host_dir / profile / "gimprc").write_text("(show-welcome-dialog no)\n")
+            argv = [
+                "xvfb-run",
+                "-a",
+                "-s",
+                "-screen 0 1280x1024x24",
+                "gimp-3.0",
+                "--no-splash",
+                *batch,
+            ]
+        else:
+            argv = ["gimp-console-3.0", "-i", *batch]
+        return self.chroot(argv, env=environment, timeout=timeout)
 
     def results(self) -> dict:
         path = self.host_dir / "out" / "results.json"

@@ -6,9 +6,8 @@ Skipped unless VITRAIL_GIMP_ROOT names such a root, so plain ``make test`` stays
 of batch_checks.py; each test below reports one of them.
 """
 
-import pytest
-
 import gimproot
+import pytest
 
 ROOT = gimproot.root_from_env()
 pytestmark = pytest.mark.skipif(
@@ -26,14 +25,15 @@ CHECKS = [
     "pixels-rgbaf32",
     "selection",
     "new-layer",
+    "new-image",
     "several-drawables",
     "density-channel",
     "density-selection",
     "bad-arguments",
     "sites-path-refine",
     "load-sites",
-    "undo",
 ]
+GUI_CHECKS = ["undo", "dialog"]
 
 
 def _run(script, **kw):
@@ -42,17 +42,22 @@ def _run(script, **kw):
         session.install()
         done = session.batch(gimproot.HERE / script, **kw)
         found = {r["name"]: r for r in session.results().get("results", [])}
-        return done, found
     finally:
         session.close()
+    if not found:
+        pytest.fail(f"GIMP ran no checks (exit {done.returncode}):\n{done.stdout}\n{done.stderr}")
+    return done, found
 
 
 @pytest.fixture(scope="module")
 def checks():
-    done, found = _run("batch_checks.py")
-    if not found:
-        pytest.fail(f"GIMP ran no checks (exit {done.returncode}):\n{done.stdout}\n{done.stderr}")
-    return done, found
+    return _run("batch_checks.py")
+
+
+@pytest.fixture(scope="module")
+def gui_checks():
+    """GIMP's GUI on a virtual display: Undo is a key press, the dialog needs a screen."""
+    return _run("batch_gui_checks.py", gui=True)
 
 
 def _report(done, result):
@@ -69,12 +74,18 @@ def test_in_gimp(checks, name):
     assert found[name]["ok"], _report(done, found[name])
 
 
+@pytest.mark.parametrize("name", GUI_CHECKS)
+def test_in_gimp_gui(gui_checks, name):
+    done, found = gui_checks
+    assert name in found, f"check {name} did not run:\n{done.stderr[-6000:]}"
+    assert found[name]["ok"], _report(done, found[name])
+
+
 def test_no_undo_group_left_open(checks):
-    """GIMP warns when a plug-in exits with an undo group open; no run may cause that."""
+    """GIMP says so when a plug-in exits with an undo group open (gimpplugin-cleanup.c:
+    "left image undo in inconsistent state"); no run, failed ones included, may cause it."""
     done, _ = checks
-    assert "undo" not in done.stderr.lower() or "inconsistent" not in done.stderr.lower(), (
-        done.stderr[-6000:]
-    )
+    assert "inconsistent state" not in done.stderr, done.stderr[-6000:]
 
 
 def test_missing_numpy_message():

@@ -10,7 +10,7 @@ GIMP; :func:`declare` turns them into ``Gimp.Procedure.add_*_argument`` calls.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 __all__ = [
@@ -83,45 +83,72 @@ def engine_arguments(schema) -> tuple[Argument, ...]:
 #: Options of the filter that only exist in GIMP.
 HOST_ARGUMENTS: tuple[Argument, ...] = (
     Argument(
-        "output", "choice", "Result",
-        "Where the mosaic goes.", "replace",
+        "output",
+        "choice",
+        "Result",
+        "Where the mosaic goes.",
+        "replace",
         choices=(
             ("replace", "On the layer", "Replace the layer's pixels (inside the selection)."),
-            ("new-layer", "On a new layer above",
-             "Keep the layer and put the mosaic on a copy above it."),
-            ("new-image", "In a new image",
-             "Open the mosaic as a new image; needed when Output scale is not 1."),
+            (
+                "new-layer",
+                "On a new layer above",
+                "Keep the layer and put the mosaic on a copy above it.",
+            ),
+            (
+                "new-image",
+                "In a new image",
+                "Open the mosaic as a new image; needed when Output scale is not 1.",
+            ),
         ),
         group="output",
     ),
     Argument(
-        "density-source", "choice", "Smaller cells from",
+        "density-source",
+        "choice",
+        "Smaller cells from",
         "A grey map of where cells should be smaller (section 4.1): white means cells "
-        "Density strength times smaller, black means the normal size.", "none",
+        "Density strength times smaller, black means the normal size.",
+        "none",
         choices=(
             ("none", "Nothing", "Cells have the same size everywhere."),
-            ("selection", "The selection",
-             "Cells are smaller where the selection is; the whole layer is processed."),
+            (
+                "selection",
+                "The selection",
+                "Cells are smaller where the selection is; the whole layer is processed.",
+            ),
             ("channel", "A channel", "Cells are smaller where the chosen channel is white."),
         ),
         group="output",
     ),
     Argument(
-        "density-channel", "channel", "Density channel",
-        "The channel used when Smaller cells from is A channel.", group="output",
+        "density-channel",
+        "channel",
+        "Density channel",
+        "The channel used when Smaller cells from is A channel.",
+        group="output",
     ),
     Argument(
-        "sites-path", "bool", "Output sites as a path",
+        "sites-path",
+        "bool",
+        "Output sites as a path",
         "Also add a path with one anchor per site. Move, add or delete anchors, then run "
-        "Filters > Artistic > Refine Stained Glass from Path.", False, group="output",
+        "Filters > Artistic > Refine Stained Glass from Path.",
+        False,
+        group="output",
     ),
     Argument(
-        "load-sites", "file-open", "Load sites from",
+        "load-sites",
+        "file-open",
+        "Load sites from",
         "Use the sites of a saved layout (.json) instead of optimising; the layout must "
-        "have been made for a region of the same size.", group="output",
+        "have been made for a region of the same size.",
+        group="output",
     ),
     Argument(
-        "save-sites", "file-save", "Save sites to",
+        "save-sites",
+        "file-save",
+        "Save sites to",
         "Also save the final sites as a layout (.json) for later runs or other hosts.",
         group="output",
     ),
@@ -130,14 +157,20 @@ HOST_ARGUMENTS: tuple[Argument, ...] = (
 #: Options of "Refine Stained Glass from Path" (the engine parameters come from the sites).
 REFINE_ARGUMENTS: tuple[Argument, ...] = (
     Argument(
-        "path", "path", "Sites path",
+        "path",
+        "path",
+        "Sites path",
         "The sites path to refine; by default the selected path, or else the newest "
-        "sites path of the image.", group="output",
+        "sites path of the image.",
+        group="output",
     ),
     HOST_ARGUMENTS[0],
     Argument(
-        "load-sites", "file-open", "Load sites from",
-        "Refine the sites of a saved layout (.json) instead of a path.", group="output",
+        "load-sites",
+        "file-open",
+        "Load sites from",
+        "Refine the sites of a saved layout (.json) instead of a path.",
+        group="output",
     ),
     HOST_ARGUMENTS[5],
 )
@@ -167,6 +200,25 @@ def host_values(arguments, get) -> dict[str, Any]:
 # --- talking to GIMP (only from here down) ---------------------------------------------
 
 
+def with_mnemonics(labels):
+    """Labels with a keyboard mnemonic each ("Cell size" -> "_Cell size"), as GIMP's dialogs
+    expect: the first letter of a word not yet taken, else the first free letter, else none."""
+    taken: set[str] = set()
+    out = []
+    for label in labels:
+        words = [
+            i for i, ch in enumerate(label) if ch.isalpha() and (i == 0 or label[i - 1] == " ")
+        ]
+        letters = [i for i, ch in enumerate(label) if ch.isalpha()]
+        pick = next((i for i in words + letters if label[i].lower() not in taken), None)
+        if pick is None:
+            out.append(label)
+        else:
+            taken.add(label[pick].lower())
+            out.append(label[:pick] + "_" + label[pick:])
+    return out
+
+
 def declare(procedure, arguments) -> None:
     """Add ``arguments`` to a ``Gimp.Procedure``."""
     import gi
@@ -180,7 +232,9 @@ def declare(procedure, arguments) -> None:
     # in them (babl_fatal "you must call babl_init first" otherwise).
     Gegl.init(None)
     flags = GObject.ParamFlags.READWRITE
-    for a in arguments:
+    labels = with_mnemonics([a.label for a in arguments])
+    for a, label in zip(arguments, labels, strict=True):
+        a = replace(a, label=label)
         if a.kind == "int":
             lo = int(a.minimum) if a.minimum is not None else _INT_RANGE[0]
             hi = int(a.maximum) if a.maximum is not None else _INT_RANGE[1]
@@ -188,9 +242,7 @@ def declare(procedure, arguments) -> None:
         elif a.kind == "float":
             lo = float(a.minimum) if a.minimum is not None else _DOUBLE_RANGE[0]
             hi = float(a.maximum) if a.maximum is not None else _DOUBLE_RANGE[1]
-            procedure.add_double_argument(
-                a.name, a.label, a.help, lo, hi, float(a.default), flags
-            )
+            procedure.add_double_argument(a.name, a.label, a.help, lo, hi, float(a.default), flags)
         elif a.kind == "bool":
             procedure.add_boolean_argument(a.name, a.label, a.help, bool(a.default), flags)
         elif a.kind == "choice":
@@ -207,8 +259,10 @@ def declare(procedure, arguments) -> None:
         elif a.kind == "path":
             procedure.add_path_argument(a.name, a.label, a.help, True, flags)
         elif a.kind in ("file-open", "file-save"):
-            action = Gimp.FileChooserAction.OPEN if a.kind == "file-open" else (
-                Gimp.FileChooserAction.SAVE
+            action = (
+                Gimp.FileChooserAction.OPEN
+                if a.kind == "file-open"
+                else (Gimp.FileChooserAction.SAVE)
             )
             procedure.add_file_argument(a.name, a.label, a.help, action, True, None, flags)
         else:

@@ -14,9 +14,8 @@ import gi
 
 gi.require_version("Gimp", "3.0")
 gi.require_version("Gegl", "0.4")
-from gi.repository import Gegl, Gimp  # noqa: E402
-
 import numpy as np  # noqa: E402
+from gi.repository import Gegl, Gimp  # noqa: E402
 
 __all__ = ["Box", "float_format", "read", "read_mask", "write"]
 
@@ -81,8 +80,9 @@ def write_direct(drawable, pixels: np.ndarray) -> None:
     fmt, _ = float_format(drawable)
     h, w = pixels.shape[:2]
     buffer = drawable.get_buffer()
-    buffer.set(Gegl.Rectangle.new(0, 0, w, h), fmt,
-               np.ascontiguousarray(pixels, np.float32).tobytes())
+    buffer.set(
+        Gegl.Rectangle.new(0, 0, w, h), fmt, np.ascontiguousarray(pixels, np.float32).tobytes()
+    )
     buffer.flush()
     drawable.update(0, 0, w, h)
 
@@ -103,7 +103,12 @@ def new_image_for(drawable, width: int, height: int):
     else:
         kind = Gimp.ImageType.RGBA_IMAGE if drawable.has_alpha() else Gimp.ImageType.RGB_IMAGE
     layer = Gimp.Layer.new(
-        result, f"Stained glass of {drawable.get_name()}", width, height, kind, 100.0,
+        result,
+        f"Stained glass of {drawable.get_name()}",
+        width,
+        height,
+        kind,
+        100.0,
         Gimp.LayerMode.NORMAL,
     )
     result.insert_layer(layer, None, 0)

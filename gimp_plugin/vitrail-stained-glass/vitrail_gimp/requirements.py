@@ -43,7 +43,8 @@ def install_hint(missing: list[str]) -> str:
     if os.path.exists("/.flatpak-info"):
         lines.append(
             "GIMP runs as a Flatpak; install them with:\n"
-            f"  flatpak run --command=python3 org.gimp.GIMP -m pip install --user {' '.join(missing)}"
+            "  flatpak run --command=python3 org.gimp.GIMP -m pip install --user "
+            + " ".join(missing)
         )
     elif sys.platform.startswith("linux") and python.startswith("/usr/"):
         debs = " ".join(d for _, p, d in NEEDED if p in missing)

@@ -81,7 +81,8 @@ def parse_svg_paths(svg: str) -> list[list[tuple[float, float]]]:
     def finish_command() -> None:
         if not command:
             return
-        points = list(zip(numbers[0::2], numbers[1::2]))
+        # An odd number left over is malformed data; it is dropped, as SVG readers do.
+        points = list(zip(numbers[0::2], numbers[1::2], strict=False))
         if command == "M":
             strokes.append(points[:1])
             strokes[-1].extend(points[1:])  # extra pairs after M are implicit line-tos
@@ -150,9 +151,7 @@ class SitesRecord:
             raise ValueError(f"sites record version {d.get('version')!r} is not supported")
         if len(d["stroke_ids"]) != len(d["site_ids"]):
             raise ValueError("the path's stained-glass data is damaged (stroke/site counts)")
-        return cls(
-            d["layout"], tuple(d["origin"]), tuple(d["stroke_ids"]), tuple(d["site_ids"])
-        )
+        return cls(d["layout"], tuple(d["origin"]), tuple(d["stroke_ids"]), tuple(d["site_ids"]))
 
 
 @dataclass(frozen=True)
@@ -188,7 +187,7 @@ def edited_pattern(pattern, record: SitesRecord, stroke_ids, strokes):
 
     h, w = pattern.shape
     ox, oy = record.origin
-    site_of_stroke = dict(zip(record.stroke_ids, record.site_ids))
+    site_of_stroke = dict(zip(record.stroke_ids, record.site_ids, strict=True))
     index_of_site = {int(s): i for i, s in enumerate(pattern.ids)}
 
     def pixel(anchor):
@@ -198,14 +197,16 @@ def edited_pattern(pattern, record: SitesRecord, stroke_ids, strokes):
     kept: dict[int, tuple[int, int]] = {}  # site index -> new pixel
     new_pixels: list[tuple[int, int]] = []
     ignored = 0
-    for stroke_id, anchors in zip(stroke_ids, strokes):
+    for stroke_id, anchors in zip(stroke_ids, strokes, strict=True):
         anchors = list(anchors)
         site = site_of_stroke.get(int(stroke_id))
         i = index_of_site.get(site) if site is not None else None
         if i is not None and anchors and i not in kept:
             cx, cy = pattern.xy[i] + 0.5 + (ox, oy)
-            nearest = min(range(len(anchors)),
-                          key=lambda k: (anchors[k][0] - cx) ** 2 + (anchors[k][1] - cy) ** 2)
+            nearest = min(
+                range(len(anchors)),
+                key=lambda k: (anchors[k][0] - cx) ** 2 + (anchors[k][1] - cy) ** 2,
+            )
             p = pixel(anchors.pop(nearest))
             if p is not None:
                 kept[i] = p
@@ -248,7 +249,11 @@ def edited_pattern(pattern, record: SitesRecord, stroke_ids, strokes):
     if pattern.alpha is not None:
         alpha = np.r_[pattern.alpha[keep_index], np.ones(len(added), np.float32)]
     edited = type(pattern)(
-        shape=tuple(pattern.shape), ids=ids, xy=xy, colors=colors, alpha=alpha,
+        shape=tuple(pattern.shape),
+        ids=ids,
+        xy=xy,
+        colors=colors,
+        alpha=alpha,
         params=pattern.params,
     )
     edits = Edits(

@@ -1,0 +1,215 @@
+"""Checks that need GIMP's GUI, run by test_gimp.py in ``gimp-3.0`` on a virtual display
+(xvfb-run).  No PDB procedure performs Undo, and the plug-in's dialog only exists with a
+display, so keys are pressed with xdotool, as a user would.  Writes
+$VITRAIL_TEST_OUT/results.json; see batch_checks.py for the conventions.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import traceback
+
+import gi
+import numpy as np
+
+gi.require_version("Gimp", "3.0")
+gi.require_version("Gegl", "0.4")
+gi.require_version("Babl", "0.1")
+from gi.repository import Gegl, Gimp  # noqa: E402
+
+OUT = os.environ["VITRAIL_TEST_OUT"]
+sys.path.insert(0, os.environ["VITRAIL_PLUGIN_DIR"])
+
+import vitrail  # noqa: E402
+
+FILTER = "plug-in-vitrail-stained-glass"
+W, H = 64, 48
+PARAMS = dict(cell_size=12.0, global_iterations=4, local_sweeps=3, seed=3)
+pdb = Gimp.get_pdb()
+results = []
+
+
+def check(fn):
+    name = fn.__name__.replace("check_", "").replace("_", "-")
+    try:
+        results.append({"name": name, "ok": True, "detail": fn() or ""})
+    except Exception as e:
+        results.append(
+            {
+                "name": name,
+                "ok": False,
+                "detail": f"{type(e).__name__}: {e}",
+                "traceback": traceback.format_exc(),
+            }
+        )
+    print(
+        f"[vitrail check] {name}: {'ok' if results[-1]['ok'] else 'FAILED'} "
+        f"{results[-1]['detail']}",
+        flush=True,
+    )
+    return fn
+
+
+def pixels_of(layer):
+    raw = layer.get_buffer().get(
+        Gegl.Rectangle.new(0, 0, layer.get_width(), layer.get_height()),
+        1.0,
+        "R'G'B' float",
+        Gegl.AbyssPolicy.CLAMP,
+    )
+    return np.frombuffer(raw, np.float32).reshape(layer.get_height(), layer.get_width(), 3).copy()
+
+
+def new_image():
+    rng = np.random.default_rng(5)
+    y, x = np.mgrid[0:H, 0:W]
+    rgb = np.stack([x / W, y / H, 0.5 + 0.0 * x], axis=2) + rng.normal(0, 0.02, (H, W, 3))
+    rgb = np.clip(rgb, 0, 1).astype(np.float32)
+    image = Gimp.Image.new(W, H, Gimp.ImageBaseType.RGB)
+    layer = Gimp.Layer.new(
+        image, "photo", W, H, Gimp.ImageType.RGB_IMAGE, 100.0, Gimp.LayerMode.NORMAL
+    )
+    image.insert_layer(layer, None, 0)
+    buf = layer.get_buffer()
+    buf.set(Gegl.Rectangle.new(0, 0, W, H), "R'G'B' float", rgb.tobytes())
+    buf.flush()
+    display = Gimp.Display.new(image)
+    Gimp.displays_flush()
+    return image, layer, display, pixels_of(layer)
+
+
+def run(image, drawables, mode, **args):
+    proc = pdb.lookup_procedure(FILTER)
+    cfg = proc.create_config()
+    cfg.set_property("run-mode", mode)
+    cfg.set_property("image", image)
+    cfg.set_core_object_array("drawables", drawables)
+    for key, value in args.items():
+        cfg.set_property(key, value)
+    res = proc.run(cfg)
+    status = res.index(0)
+    return status.value_nick, (str(res.index(1)) if res.length() > 1 else "")
+
+
+def sh(command, timeout=30):
+    return subprocess.run(["sh", "-c", command], capture_output=True, text=True, timeout=timeout)
+
+
+def press_in_image_window(keys):
+    """Focus the image window (there is no window manager) and press ``keys``."""
+    done = sh(
+        "w=$(timeout 20 xdotool search --sync --onlyvisible --name 'photo|Untitled' "
+        "| head -n 1) && xdotool windowfocus --sync $w && "
+        f"xdotool key --clearmodifiers {keys}"
+    )
+    if done.returncode != 0:
+        raise AssertionError(f"xdotool: {done.stderr.strip()}")
+
+
+def wait_for(condition, seconds=10.0):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if condition():
+            return True
+        time.sleep(0.2)
+    return condition()
+
+
+@check
+def check_undo():
+    """One Edit > Undo (Ctrl+Z) takes back the whole filter: pixels, path and layers."""
+    image, layer, display, before = new_image()
+    image.select_rectangle(Gimp.ChannelOps.REPLACE, 8, 8, 40, 30)
+    args = {k.replace("_", "-"): v for k, v in PARAMS.items()}
+    status, message = run(
+        image, [layer], Gimp.RunMode.NONINTERACTIVE, **args, **{"sites-path": True}
+    )
+    if status != "success":
+        raise AssertionError(f"{status}: {message}")
+    if np.array_equal(pixels_of(layer), before) or len(image.get_paths()) != 1:
+        raise AssertionError("the filter changed nothing")
+    press_in_image_window("ctrl+z")
+    if not wait_for(lambda: np.array_equal(pixels_of(layer), before)):
+        raise AssertionError("one undo did not restore the pixels")
+    if image.get_paths():
+        raise AssertionError("one undo left the sites path")
+    bounds = tuple(Gimp.Selection.bounds(image))[1:]
+    if bounds != (True, 8, 8, 48, 38):
+        raise AssertionError(f"the selection changed: {bounds}")
+
+    status, message = run(
+        image, [layer], Gimp.RunMode.NONINTERACTIVE, **args, **{"output": "new-layer"}
+    )
+    if status != "success" or len(image.get_layers()) != 2:
+        raise AssertionError(f"new layer run: {status}: {message}")
+    press_in_image_window("ctrl+z")
+    if not wait_for(lambda: len(image.get_layers()) == 1):
+        raise AssertionError("one undo did not remove the new layer")
+    if not np.array_equal(pixels_of(image.get_layers()[0]), before):
+        raise AssertionError("the photo is not the original after undo")
+    display.delete()
+    return "one Ctrl+Z restored pixels, removed the path; and removed the new layer"
+
+
+SHOT = r"""
+import sys, gi
+gi.require_version("Gdk", "3.0")
+from gi.repository import Gdk
+x, y, w, h = map(int, sys.argv[1:5])
+shot = Gdk.pixbuf_get_from_window(Gdk.get_default_root_window(), x, y, w, h)
+shot.savev(sys.argv[5], "png", [], [])
+"""
+
+
+@check
+def check_dialog():
+    """INTERACTIVE: the ProcedureDialog opens with every option; OK (Return) runs the filter
+    with the dialog's values, which are the schema's defaults in a fresh profile."""
+    image, layer, display, before = new_image()
+    shot = os.path.join(OUT, "gimp-dialog.png")
+    with open(os.path.join(OUT, "shot.py"), "w") as f:
+        f.write(SHOT)
+    # In the background: wait for the dialog, photograph it, press Return (OK); if it is
+    # still there after that, Escape, so a broken dialog fails the check instead of hanging.
+    clicker = subprocess.Popen(
+        [
+            "sh",
+            "-c",
+            (
+                "w=$(timeout 60 xdotool search --sync --onlyvisible --name '^Stained Glass' "
+                "| head -n 1) || exit 3; "
+                # The pointer off the dialog, so no tooltip is in the picture.
+                "xdotool mousemove 1279 1023; sleep 1.5; "
+                "eval $(xdotool getwindowgeometry --shell $w); "
+                f"python3 {OUT}/shot.py $X $Y $WIDTH $HEIGHT {shot}; "
+                "xdotool windowfocus --sync $w; xdotool key Return; sleep 20; "
+                "xdotool search --onlyvisible --name '^Stained Glass' && xdotool key Escape; exit 0"
+            ),
+        ],
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        status, message = run(image, [layer], Gimp.RunMode.INTERACTIVE)
+    finally:
+        os.killpg(clicker.pid, signal.SIGTERM)  # the shell and its sleep
+        clicker.wait(timeout=10)
+    if status != "success":
+        raise AssertionError(f"{status}: {message}")
+    params = vitrail.Params()
+    want = vitrail.render(vitrail.optimize(before, params), params, like=before)
+    diff = float(np.abs(pixels_of(layer) - want).max())
+    if diff > 0.5 / 255 + 1e-6:
+        raise AssertionError(f"dialog run differs from the engine's defaults by {diff:.4f}")
+    display.delete()
+    return (
+        f"dialog shown ({'screenshot saved' if os.path.exists(shot) else 'no screenshot'}), "
+        f"OK ran with the defaults, max difference {diff:.2e}"
+    )
+
+
+with open(os.path.join(OUT, "results.json"), "w") as f:
+    json.dump({"results": results}, f, indent=1)
