@@ -1,0 +1,155 @@
+"""Animation benchmark (section 6): time per frame and flicker, key frames vs every frame.
+
+    .venv/bin/python bench/bench_animation.py              # 120 frames, 640x360
+    .venv/bin/python bench/bench_animation.py --frames 24  # a quick look
+
+The clip is a slow pan and zoom across a real photograph (bundled ``coffee``), rendered
+with Lanczos from a moving window, so every frame differs a little from the last, as in
+video.  For each key frame interval K (1 = every frame optimised) and worker count, the
+whole clip goes through :func:`vitrail.animate` with the default parameters.
+
+*Flicker* is the mean absolute difference between consecutive output frames divided by
+the same figure for the input: 1 means the mosaic changes as much as the video does.
+Each run's frames are hashed, so the table also shows that more workers give the very
+same frames.  The table is printed and written to bench/out/animation.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+
+def make_clip(name: str, frames: int, width: int, height: int) -> list[np.ndarray]:
+    """``frames`` RGB uint8 frames: a window that pans left to right while zooming in."""
+    import photos
+
+    photo = Image.fromarray(photos.load(name))
+    pw, ph = photo.size
+    aspect = width / height
+    out = []
+    for i in range(frames):
+        u = i / max(frames - 1, 1)
+        # The window shrinks from 90% to 70% of the photo's width and slides across it.
+        w = min(pw * (0.9 - 0.2 * u), ph * aspect)
+        h = w / aspect
+        x0 = (pw - w) * (0.1 + 0.8 * u)
+        y0 = (ph - h) * (0.5 - 0.2 * u)
+        box = (x0, y0, x0 + w, y0 + h)
+        out.append(np.asarray(photo.resize((width, height), Image.LANCZOS, box=box)))
+    return out
+
+
+def flicker(frames) -> float:
+    """Mean absolute difference of consecutive frames, in [0, 1] units."""
+    total, count, previous = 0.0, 0, None
+    for f in frames:
+        f = np.asarray(f, np.float32) / 255.0
+        if previous is not None:
+            total += float(np.abs(f - previous).mean())
+            count += 1
+        previous = f
+    return total / max(count, 1)
+
+
+def run_case(clip: list[np.ndarray], key_every: int, workers: int) -> dict:
+    import vitrail
+
+    params = vitrail.Params(key_every=key_every)
+    digest = hashlib.sha256()
+    diffs, previous = [], None
+    t0 = time.perf_counter()
+    for _, image in vitrail.animate(clip, params, workers=workers):
+        digest.update(image.tobytes())
+        current = image.astype(np.float32) / 255.0
+        if previous is not None:
+            diffs.append(float(np.abs(current - previous).mean()))
+        previous = current
+    seconds = time.perf_counter() - t0
+    keys = len(vitrail.KeyFrames(key_every, 0, len(clip) - 1).keys())
+    return {
+        "key_every": key_every,
+        "workers": workers,
+        "keys": keys,
+        "seconds": seconds,
+        "per_frame": seconds / len(clip),
+        "flicker": float(np.mean(diffs)) if diffs else 0.0,
+        "digest": digest.hexdigest(),
+    }
+
+
+def table(rows: list[dict], input_flicker: float, frames: int, size: str, photo: str) -> str:
+    base = {r["workers"]: r for r in rows if r["key_every"] == 1}
+    per_frame_flicker = next((r["flicker"] for r in rows if r["key_every"] == 1), None)
+    lines = [
+        f"Animation benchmark: {frames} frames, {size}, pan and zoom across `{photo}`, "
+        f"default parameters; input flicker {input_flicker:.4f}.",
+        "",
+        "| K | workers | key frames | s / frame | speed-up vs K=1 | flicker | "
+        "flicker vs K=1 | same frames as 1 worker |",
+        "|---:|---:|---:|---:|---:|---:|---:|:---:|",
+    ]
+    one = {r["key_every"]: r["digest"] for r in rows if r["workers"] == 1}
+    for r in rows:
+        ref = base.get(r["workers"])
+        speed = f"{ref['per_frame'] / r['per_frame']:.1f}x" if ref else "-"
+        rel = r["flicker"] / input_flicker if input_flicker else float("nan")
+        vs = f"{r['flicker'] / per_frame_flicker:.2f}" if per_frame_flicker else "-"
+        same = (
+            "-"
+            if r["workers"] == 1 or r["key_every"] not in one
+            else ("yes" if one[r["key_every"]] == r["digest"] else "NO")
+        )
+        lines.append(
+            f"| {r['key_every']} | {r['workers']} | {r['keys']} | {r['per_frame']:.2f} | "
+            f"{speed} | {rel:.2f} | {vs} | {same} |"
+        )
+    lines += [
+        "",
+        "flicker: mean absolute difference of consecutive output frames over the same for "
+        "the input. Targets: K=8 flicker at most half of K=1's, throughput at least 4x.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--frames", type=int, default=120)
+    ap.add_argument("--size", default="640x360")
+    ap.add_argument("--photo", default="coffee")
+    ap.add_argument("--key-every", type=int, nargs="+", default=[1, 4, 8, 16])
+    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--output", default=str(HERE / "out" / "animation.md"))
+    args = ap.parse_args()
+    width, height = map(int, args.size.split("x"))
+    clip = make_clip(args.photo, args.frames, width, height)
+    input_flicker = flicker(clip)
+    rows = []
+    for k in args.key_every:
+        for workers in args.workers:
+            print(f"K={k}, {workers} worker(s)...", file=sys.stderr, flush=True)
+            rows.append(run_case(clip, k, workers))
+            r = rows[-1]
+            print(
+                f"  {r['per_frame']:.2f} s/frame, flicker {r['flicker'] / input_flicker:.2f}",
+                file=sys.stderr,
+                flush=True,
+            )
+    text = table(rows, input_flicker, args.frames, args.size, args.photo)
+    print(text)
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+
+
+if __name__ == "__main__":
+    main()
