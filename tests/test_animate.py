@@ -4,8 +4,8 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
-from conftest import flat_shapes
 from PIL import Image
+from synthetic import flat_shapes
 
 import vitrail
 from vitrail import Animator, KeyFrames, ParamError, Params, animate, interpolate
@@ -75,6 +75,8 @@ def test_interpolated_frames_lie_exactly_between_their_key_frames():
         drawn = render_frame(interpolate(a, b, (i - 4) / 4), params, layout)
         assert np.array_equal(out[i], drawn)
     assert np.array_equal(out[4], vitrail.render(a, params, like=frames[4]))
+    # vitrail.render draws FrameSites as it draws a Pattern.
+    assert np.array_equal(out[6], vitrail.render(interpolate(a, b, 0.5), params, like=frames[6]))
 
 
 def test_site_ids_are_the_same_in_every_frame():
