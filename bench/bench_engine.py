@@ -41,7 +41,7 @@ RULES = ("paper", "mean")
 
 def synthetic(width: int, height: int) -> np.ndarray:
     sys.path.insert(0, str(HERE.parent / "tests"))
-    from conftest import flat_shapes
+    from synthetic import flat_shapes
 
     return (flat_shapes(height, width) * 255).astype(np.uint8)
 
