@@ -26,6 +26,7 @@ sys.path.insert(0, os.environ["VITRAIL_PLUGIN_DIR"])
 import vitrail  # noqa: E402
 
 FILTER = "plug-in-vitrail-stained-glass"
+REFINE = "plug-in-vitrail-refine-from-path"
 W, H = 64, 48
 PARAMS = dict(cell_size=12.0, global_iterations=4, local_sweeps=3, seed=3)
 pdb = Gimp.get_pdb()
@@ -81,8 +82,8 @@ def new_image():
     return image, layer, display, pixels_of(layer)
 
 
-def run(image, drawables, mode, **args):
-    proc = pdb.lookup_procedure(FILTER)
+def run(image, drawables, mode, proc_name=FILTER, **args):
+    proc = pdb.lookup_procedure(proc_name)
     cfg = proc.create_config()
     cfg.set_property("run-mode", mode)
     cfg.set_property("image", image)
@@ -164,39 +165,42 @@ shot.savev(sys.argv[5], "png", [], [])
 """
 
 
+def press_ok_when_shown(title, shot=None):
+    """In the background: wait for the window ``title`` (a regex), photograph it into
+    ``shot`` if given, press Return (OK); if it is still there after that, Escape, so a
+    broken dialog fails its check instead of hanging GIMP.  Returns the process."""
+    photograph = f"python3 {OUT}/shot.py $X $Y $WIDTH $HEIGHT {shot}; " if shot else ""
+    with open(os.path.join(OUT, "shot.py"), "w") as f:
+        f.write(SHOT)
+    script = (
+        f"w=$(timeout 60 xdotool search --sync --onlyvisible --name '{title}' "
+        "| head -n 1) || exit 3; "
+        # The pointer off the dialog, so no tooltip is in the picture.
+        "xdotool mousemove 1279 1023; sleep 1.5; "
+        "eval $(xdotool getwindowgeometry --shell $w); "
+        f"{photograph}"
+        "xdotool windowfocus --sync $w; xdotool key Return; sleep 20; "
+        f"xdotool search --onlyvisible --name '{title}' && xdotool key Escape; exit 0"
+    )
+    return subprocess.Popen(["sh", "-c", script], stderr=subprocess.DEVNULL, start_new_session=True)
+
+
+def run_with_dialog(proc_name, title, image, drawables, shot=None):
+    clicker = press_ok_when_shown(title, shot)
+    try:
+        return run(image, drawables, Gimp.RunMode.INTERACTIVE, proc_name=proc_name)
+    finally:
+        os.killpg(clicker.pid, signal.SIGTERM)  # the shell and its sleep
+        clicker.wait(timeout=10)
+
+
 @check
 def check_dialog():
     """INTERACTIVE: the ProcedureDialog opens with every option; OK (Return) runs the filter
     with the dialog's values, which are the schema's defaults in a fresh profile."""
     image, layer, display, before = new_image()
     shot = os.path.join(OUT, "gimp-dialog.png")
-    with open(os.path.join(OUT, "shot.py"), "w") as f:
-        f.write(SHOT)
-    # In the background: wait for the dialog, photograph it, press Return (OK); if it is
-    # still there after that, Escape, so a broken dialog fails the check instead of hanging.
-    clicker = subprocess.Popen(
-        [
-            "sh",
-            "-c",
-            (
-                "w=$(timeout 60 xdotool search --sync --onlyvisible --name '^Stained Glass' "
-                "| head -n 1) || exit 3; "
-                # The pointer off the dialog, so no tooltip is in the picture.
-                "xdotool mousemove 1279 1023; sleep 1.5; "
-                "eval $(xdotool getwindowgeometry --shell $w); "
-                f"python3 {OUT}/shot.py $X $Y $WIDTH $HEIGHT {shot}; "
-                "xdotool windowfocus --sync $w; xdotool key Return; sleep 20; "
-                "xdotool search --onlyvisible --name '^Stained Glass' && xdotool key Escape; exit 0"
-            ),
-        ],
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    try:
-        status, message = run(image, [layer], Gimp.RunMode.INTERACTIVE)
-    finally:
-        os.killpg(clicker.pid, signal.SIGTERM)  # the shell and its sleep
-        clicker.wait(timeout=10)
+    status, message = run_with_dialog(FILTER, "^Stained Glass", image, [layer], shot)
     if status != "success":
         raise AssertionError(f"{status}: {message}")
     params = vitrail.Params()
@@ -205,10 +209,38 @@ def check_dialog():
     if diff > 0.5 / 255 + 1e-6:
         raise AssertionError(f"dialog run differs from the engine's defaults by {diff:.4f}")
     display.delete()
-    return (
-        f"dialog shown ({'screenshot saved' if os.path.exists(shot) else 'no screenshot'}), "
-        f"OK ran with the defaults, max difference {diff:.2e}"
+    shown = "screenshot saved" if os.path.exists(shot) else "no screenshot"
+    return f"dialog shown ({shown}), OK ran with the defaults, max difference {diff:.2e}"
+
+
+@check
+def check_refine_dialog_and_undo():
+    """Refine from its dialog after deleting an anchor, then one Ctrl+Z: the mosaic and the
+    sites path are as they were before the refine."""
+    image, layer, display, before = new_image()
+    args = {k.replace("_", "-"): v for k, v in PARAMS.items()}
+    status, message = run(
+        image, [layer], Gimp.RunMode.NONINTERACTIVE, **args, **{"sites-path": True}
     )
+    if status != "success":
+        raise AssertionError(f"filter: {status}: {message}")
+    mosaic = pixels_of(layer)
+    path = image.get_paths()[0]
+    path.remove_stroke(path.get_strokes()[0])
+    cells = len(path.get_strokes())
+    status, message = run_with_dialog(REFINE, "^Refine Stained Glass", image, [layer])
+    if status != "success":
+        raise AssertionError(f"refine: {status}: {message}")
+    if np.array_equal(pixels_of(layer), mosaic) or len(image.get_paths()[0].get_strokes()) != cells:
+        raise AssertionError("refine changed nothing, or the path lost count")
+    press_in_image_window("ctrl+z")
+    if not wait_for(lambda: np.array_equal(pixels_of(layer), mosaic)):
+        raise AssertionError("one undo did not restore the mosaic before the refine")
+    paths = image.get_paths()
+    if len(paths) != 1 or len(paths[0].get_strokes()) != cells:
+        raise AssertionError(f"after undo: {len(paths)} paths")
+    display.delete()
+    return f"refine dialog OK'd ({cells} cells), one Ctrl+Z took the refine back"
 
 
 with open(os.path.join(OUT, "results.json"), "w") as f:

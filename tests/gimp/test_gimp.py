@@ -33,7 +33,7 @@ CHECKS = [
     "sites-path-refine",
     "load-sites",
 ]
-GUI_CHECKS = ["undo", "dialog"]
+GUI_CHECKS = ["undo", "dialog", "refine-dialog-and-undo"]
 
 
 def _run(script, **kw):
