@@ -230,6 +230,7 @@ class _LocalStep:
         self.moves = 0
         self.evaluations = 0
         self.conflicts = 0
+        self.grow = np.zeros(self.n, np.int64)  # extra window margin, per site
         self.scratch = np.full(self.n, np.iinfo(np.int64).max, np.int64)
         self.grown = 0
 
@@ -242,6 +243,10 @@ class _LocalStep:
                 out[i] = (y, y + 1, x, x + 1)
             else:
                 out[i] = (sl[0].start, sl[0].stop, sl[1].start, sl[1].stop)
+        g = self.grow[:, None]
+        out += np.c_[-g, g, -g, g]
+        np.clip(out[:, 0:2], 0, self.h, out=out[:, 0:2])
+        np.clip(out[:, 2:4], 0, self.w, out=out[:, 2:4])
         return out
 
     def run_group(
@@ -297,10 +302,15 @@ class _LocalStep:
         ds = np.sqrt((gy * gy + gx * gx).astype(np.float32))
         lc = np.where(other, lw, 0)
         dl2 = (yw[:, :, None] - xy32[lc, 1]) ** 2 + (xw[:, None, :] - xy32[lc, 0]) ** 2
-        joinable = other & (ds < np.sqrt(dl2.astype(np.float32)) + 1.5)
-        del ds, lc, dl2
+        dl = np.sqrt(dl2.astype(np.float32))
+        joinable = other & (ds < dl + 1.5)
+        # An earlier site's move in the same group can move a pixel's owner by sqrt 2 and
+        # so make it joinable: the owners of those pixels count as read (see the overlap
+        # check below), with twice the margin.
+        claimable = other & (ds < dl + 2.9)
+        del ds, lc, dl2, dl
         # Candidates on a window edge that is not the image border: the window is too small.
-        cand = joinable | inner
+        cand = claimable | inner
         at_edge = (
             (cand[:, 0, :].any(axis=1) & (y0 > 0))
             | (cand[:, -1, :].any(axis=1) & (y0 + hb < h))
@@ -411,13 +421,15 @@ class _LocalStep:
 
         # Window too small for the cell (it grew, or is long and thin): retry, larger.
         boxes[sites[at_edge]] += np.array([-MARGIN, MARGIN, -MARGIN, MARGIN])
+        self.grow[sites[at_edge]] += MARGIN  # long thin cells stay so: keep it next sweep
         np.clip(boxes[:, 0:2], 0, h, out=boxes[:, 0:2])
         np.clip(boxes[:, 2:4], 0, w, out=boxes[:, 2:4])
         # Overlap check, as if the sites were taken one by one in order: a site's
         # evaluation stands unless a cell it read (its own or one in its table) is changed
         # by an earlier site's move in this group.
-        claim_cell = np.r_[sites, nbr]
-        claim_site = np.r_[np.arange(nb), nbr_site]
+        ck, cr, cc = np.nonzero(claimable & ~touch)
+        claim_cell = np.r_[sites, nbr, lw[ck, cr, cc]]
+        claim_site = np.r_[np.arange(nb), nbr_site, ck]
         movers = take & ~at_edge
         chosen = movers[k[pi]] & (jj == best_j[k[pi]])
         cp = pi[chosen]
