@@ -23,7 +23,14 @@ from . import pixels, properties
 from .vitrail import Animator, KeyFrames, ParamError
 from .vitrail import stained_glass as engine_stained_glass
 
-__all__ = ["FrameSequence", "process_still", "register", "unregister", "written_path"]
+__all__ = [
+    "FrameFiles",
+    "FrameSequence",
+    "process_still",
+    "register",
+    "unregister",
+    "written_path",
+]
 
 
 def _log(message: str) -> None:
@@ -63,36 +70,49 @@ def written_path(scene, since: float) -> tuple[str | None, bool]:
     return path, is_still
 
 
-def _load(path: str):
-    image = bpy.data.images.load(path, check_existing=False)
-    if image.type == "MULTILAYER":
-        bpy.data.images.remove(image)
-        raise ValueError("multilayer EXR frames are left as they are")
-    return image
+class FrameFiles:
+    """Reads and writes the job's frame files through one image datablock.
 
+    Removing an image inside ``render_write`` makes Blender 5.3 crash on the next frame,
+    and one datablock per frame would fill ``bpy.data`` in a long animation; so one image
+    is pointed at each file in turn and removed when the job ends (:meth:`close`).
+    """
 
-def _read_frame(path: str, *, keep_alpha: bool):
-    image = _load(path)
-    try:
-        return pixels.read(image, keep_alpha=keep_alpha)
-    finally:
-        bpy.data.images.remove(image)
+    def __init__(self) -> None:
+        self.image = None
 
+    def _open(self, path: str):
+        if self.image is None:
+            self.image = bpy.data.images.load(path, check_existing=False)
+            self.image.name = "vitrail frame"
+        else:
+            self.image.filepath = path
+            self.image.reload()
+        if self.image.type == "MULTILAYER":
+            raise ValueError("multilayer EXR frames are left as they are")
+        return self.image
 
-def _write_frame(path: str, result, encoding: pixels.Encoding) -> None:
-    """Write the mosaic over the frame file at ``path``, in the file's own format."""
-    image = _load(path)
-    try:
+    def read(self, path: str, *, keep_alpha: bool):
+        """The engine's input for the frame file at ``path``, and its encoding."""
+        return pixels.read(self._open(path), keep_alpha=keep_alpha)
+
+    def write(self, path: str, result, encoding: pixels.Encoding) -> None:
+        """Write the mosaic over the frame file at ``path``, in the file's own format."""
+        image = self._open(path)
         pixels.write(image, result, encoding)
         image.save()
-    finally:
-        bpy.data.images.remove(image)
+        image.buffers_free()
+
+    def close(self) -> None:
+        if self.image is not None:
+            bpy.data.images.remove(self.image)
+            self.image = None
 
 
-def process_still(path: str, params) -> None:
+def process_still(files: FrameFiles, path: str, params) -> None:
     """A still (``write_still``): one frame, one mosaic."""
-    array, encoding = _read_frame(path, keep_alpha=False)
-    _write_frame(path, engine_stained_glass(array, params), encoding)
+    array, encoding = files.read(path, keep_alpha=False)
+    files.write(path, engine_stained_glass(array, params), encoding)
 
 
 class FrameSequence:
@@ -111,6 +131,7 @@ class FrameSequence:
     def __init__(
         self, params, frame_start: int, frame_end: int, frame_step: int, frame: int
     ) -> None:
+        self.files = FrameFiles()
         self.step = max(frame_step, 1)
         on_range = frame >= frame_start and (frame - frame_start) % self.step == 0
         self.first = frame_start if on_range else frame
@@ -132,7 +153,7 @@ class FrameSequence:
         if offset % self.step:
             raise ValueError(f"frame {frame} is not on the frame step from {self.first}")
         index = offset // self.step
-        array, encoding = _read_frame(path, keep_alpha=keep_alpha)
+        array, encoding = self.files.read(path, keep_alpha=keep_alpha)
         self.pending[index] = (path, encoding)
         self._write(self.animator.push(index, array))
 
@@ -142,11 +163,12 @@ class FrameSequence:
             self._write(self.animator.finish())
         finally:
             self.animator.close()
+            self.files.close()
 
     def _write(self, ready) -> None:
         for index, result in ready:
             path, encoding = self.pending.pop(index)
-            _write_frame(path, result, encoding)
+            self.files.write(path, result, encoding)
 
 
 _JOB: dict = {}
@@ -181,7 +203,7 @@ def _on_write(scene, *_) -> None:
         return
     try:
         if is_still:
-            process_still(path, params)
+            process_still(_JOB.setdefault("files", FrameFiles()), path, params)
             return
         sequence = _JOB.get("sequence")
         if sequence is None:
@@ -197,7 +219,10 @@ def _on_write(scene, *_) -> None:
 @persistent
 def _on_end(scene, *_) -> None:
     sequence = _JOB.pop("sequence", None)
+    files = _JOB.pop("files", None)
     _JOB.clear()
+    if files is not None:
+        files.close()
     if sequence is not None:
         try:
             sequence.finish()

@@ -56,7 +56,10 @@ def digest(image) -> str:
 def save_png(image, path: Path) -> None:
     """Write ``image`` as PNG with Blender's own writer (16-bit for float images)."""
     image.file_format = "PNG"
-    image.save(filepath=str(path), save_copy=True)
+    if bpy.app.version >= (4, 3):
+        image.save(filepath=str(path), save_copy=True)
+    else:  # Blender 4.2 has no save_copy
+        image.save(filepath=str(path))
 
 
 def run_operator(**properties) -> set:
@@ -83,13 +86,13 @@ def byte_image(out: Path, results: dict) -> None:
     results["byte_seconds"] = time.perf_counter() - started
     mosaic = bpy.data.images[f"{photo.name} stained glass"]
     results["byte_output"] = {"name": mosaic.name, "is_float": mosaic.is_float}
-    save_png(mosaic, out / "byte.png")
     first = digest(mosaic)
     # Redo: the redo panel and Repeat Last run execute() again with the same properties;
     # headless there is no window to redo in, so do what redo does: run it again.
     assert run_operator(image_name=photo.name) == {"FINISHED"}
     results["redo_same"] = digest(mosaic) == first
     results["redo_images"] = sorted(i.name for i in bpy.data.images if "stained" in i.name)
+    save_png(mosaic, out / "byte.png")  # last: in Blender 4.2 saving makes it file-backed
 
 
 def replace_source(results: dict) -> None:
@@ -374,6 +377,7 @@ def main() -> int:
     import scipy  # the add-on's wheel, installed by Blender with the extension
 
     results["scipy"] = {"version": scipy.__version__, "file": scipy.__file__}
+    results["extension_dir"] = str(Path(module.__file__).parent)
     results["pil_blocked"] = "PIL" in sys.modules and sys.modules["PIL"] is None
     byte_image(out, results)
     replace_source(results)

@@ -60,13 +60,15 @@ def blender_run(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def engine(blender_run):
-    """The engine from the repository, on the numpy of this venv and the scipy that Blender
-    installed from the extension's wheel: the same libraries the add-on ran on."""
+    """The engine as the zip vendors it (``make`` rebuilds the zip whenever engine/ changes),
+    on the numpy of this venv and the scipy that Blender installed from the extension's
+    wheel: the very code and libraries the add-on ran, outside Blender."""
     _, results, _ = blender_run
     sys.path.insert(0, str(Path(results["scipy"]["file"]).parents[1]))
-    sys.path.insert(0, str(REPO / "engine"))
+    sys.path.insert(0, results["extension_dir"])
     import vitrail
 
+    assert Path(vitrail.__file__).is_relative_to(results["extension_dir"])
     return vitrail
 
 
@@ -83,7 +85,8 @@ def assert_same_picture(actual: np.ndarray, expected: np.ndarray, what: str, ato
 
 def test_installed_from_the_zip_with_its_own_scipy(blender_run):
     _, results, log = blender_run
-    assert results["blender"] == importlib.metadata.version("bpy")  # 5.0.1 in make's venv
+    # 5.0.1 in make's venv; Blender adds " LTS" to its LTS versions.
+    assert results["blender"].split()[0] == importlib.metadata.version("bpy")
     assert 'Installed "vitrail"' in log
     # scipy came from the wheel in the zip (Blender's extension site-packages), not the venv.
     assert "/extensions/.local/" in results["scipy"]["file"]
