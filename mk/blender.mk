@@ -2,9 +2,12 @@
 # bpy 5.0.1 is Blender as a Python module for Python 3.11; it pins numpy<2, so it gets its own
 # venv. scipy is deliberately NOT installed there: the extension must bring its own wheel.
 # pypng only serves the tests, which read Blender's files "from outside".
-BLENDER_VENV := .venv-blender
+# Another Blender, e.g. 5.1+ on Python 3.13 (its own venv, checked with 4.2.23 and 5.3.0):
+#   make test-blender BLENDER_VENV=.venv-blender-5.3 BLENDER_PY=python3.13 BPY_SPEC=bpy==5.3.0
+BLENDER_VENV ?= .venv-blender
 BLENDER_BIN := $(BLENDER_VENV)/bin
 BLENDER_PY ?= python3.11
+BPY_SPEC ?= bpy==5.0.1 numpy>=1.26,<2
 BLENDER_STAMP := $(BLENDER_VENV)/.installed-stamp
 BLENDER_BUILD := build/blender
 # Downloaded wheels live outside the clone, shared between clones and never committed.
@@ -16,7 +19,7 @@ $(BLENDER_STAMP): mk/blender.mk
 	$(BLENDER_PY) -m venv $(BLENDER_VENV)
 	printf '*\n' > $(BLENDER_VENV)/.gitignore  # the venv ignores itself, like Python 3.13's
 	$(BLENDER_BIN)/pip install -q --upgrade pip
-	$(BLENDER_BIN)/pip install -q 'bpy==5.0.1' 'numpy>=1.26,<2' 'pytest>=8' 'pypng>=0.20220715'
+	$(BLENDER_BIN)/pip install -q $(foreach spec,$(BPY_SPEC),'$(spec)') 'pytest>=8' 'pypng>=0.20220715'
 	touch $(BLENDER_STAMP)
 
 blender-venv: $(BLENDER_STAMP)
