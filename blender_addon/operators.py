@@ -18,7 +18,7 @@ from .vitrail import Cancelled, ParamError
 __all__ = ["IMAGE_OT_vitrail_stained_glass"]
 
 # Errors a user can act on; their message goes to the report as it is.
-_USER_ERRORS = (ParamError, ValueError, LookupError, TypeError)
+_USER_ERRORS = (ParamError, ValueError, LookupError)
 
 
 def _context_image(context):
