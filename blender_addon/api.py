@@ -55,6 +55,7 @@ class Job:
     encoding: pixels.Encoding
     params: Params
     replace_source: bool
+    density: np.ndarray | None = None
 
 
 # With "Replace the source", the redo panel (and running again with other parameters) must
@@ -74,8 +75,9 @@ def forget_originals() -> None:
     _ORIGINALS.clear()
 
 
-def prepare(image, params: Params, *, replace_source: bool = False) -> Job:
-    """Read ``image``'s pixels for the engine (main thread only)."""
+def prepare(image, params: Params, *, replace_source: bool = False, density=None) -> Job:
+    """Read ``image``'s pixels (and the ``density`` image's) for the engine (main thread
+    only)."""
     buffer = pixels.flat(image)
     uid = image.session_uid
     kept = _ORIGINALS.get(uid) if replace_source else None
@@ -83,12 +85,14 @@ def prepare(image, params: Params, *, replace_source: bool = False) -> Job:
         array, encoding = kept[1], kept[2]
     else:
         array, encoding = pixels.read(image, buffer)
-    return Job(image.name, uid, array, encoding, params, replace_source)
+    # The engine takes the density map's mean colour as it is shown (sRGB).
+    density_array = None if density is None else pixels.read(density)[0]
+    return Job(image.name, uid, array, encoding, params, replace_source, density_array)
 
 
 def run(job: Job, progress: Callable[[str, float], bool | None] | None = None) -> np.ndarray:
     """The engine's mosaic of the job's pixels; touches no ``bpy`` data (any thread)."""
-    return engine_stained_glass(job.array, job.params, progress=progress)
+    return engine_stained_glass(job.array, job.params, density=job.density, progress=progress)
 
 
 def _source(job: Job):
@@ -131,6 +135,7 @@ def stained_glass(
     params: Params | Mapping | None = None,
     *,
     replace_source: bool = False,
+    density=None,
     progress: Callable[[str, float], bool | None] | None = None,
     **overrides,
 ):
@@ -144,6 +149,9 @@ def stained_glass(
         Engine parameters (see ``vitrail.SCHEMA``); defaults for those left out.
     replace_source : bool
         Write the mosaic into ``image`` instead of a new image.
+    density : bpy.types.Image, optional
+        Density map the size of ``image``: bright where cells should be smaller (section
+        4.1, with ``density_strength`` > 1).
     progress : callable, optional
         ``progress(stage, fraction)``; return False to stop (raises ``vitrail.Cancelled``).
     **overrides
@@ -173,5 +181,6 @@ def stained_glass(
     >>> mosaic.name
     'photo.png stained glass'
     """
-    job = prepare(image, to_params(params, overrides), replace_source=replace_source)
+    params = to_params(params, overrides)
+    job = prepare(image, params, replace_source=replace_source, density=density)
     return store(job, run(job, progress))

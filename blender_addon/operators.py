@@ -85,9 +85,21 @@ class IMAGE_OT_vitrail_stained_glass(bpy.types.Operator):
             )
         return image
 
+    def _density(self):
+        if not self.density_image:
+            return None
+        image = bpy.data.images.get(self.density_image)
+        if image is None:
+            raise LookupError(f"there is no density map image named {self.density_image!r}")
+        return image
+
     def _prepare(self, context) -> api.Job:
-        image = self._image(context)
-        return api.prepare(image, properties.params_from(self), replace_source=self.replace_source)
+        return api.prepare(
+            self._image(context),
+            properties.params_from(self),
+            replace_source=self.replace_source,
+            density=self._density(),
+        )
 
     def _show(self, context, image) -> None:
         space = getattr(context, "space_data", None)
@@ -126,6 +138,8 @@ class IMAGE_OT_vitrail_stained_glass(bpy.types.Operator):
         properties.copy_parameters(settings, self, only_unset=True)
         if not self.properties.is_property_set("replace_source"):
             self.replace_source = settings.replace_source
+        if not self.properties.is_property_set("density_image") and settings.density_image:
+            self.density_image = settings.density_image.name
         if bpy.app.background:
             return self.execute(context)
         try:

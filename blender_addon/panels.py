@@ -8,8 +8,9 @@ from .operators import IMAGE_OT_vitrail_stained_glass
 __all__ = ["IMAGE_PT_vitrail_stained_glass", "RENDER_PT_vitrail_stained_glass"]
 
 
-def draw_parameters(layout, settings, groups) -> None:
-    """The schema's parameters of ``groups``, one collapsible section per group."""
+def draw_parameters(layout, settings, groups, extra=None) -> None:
+    """The schema's parameters of ``groups``, one collapsible section per group, with the
+    ``extra`` settings ``{group: [name, ...]}`` after a group's parameters."""
     layout.use_property_split = True
     layout.use_property_decorate = False
     for group, names in properties.parameters_by_group().items():
@@ -18,7 +19,7 @@ def draw_parameters(layout, settings, groups) -> None:
         header, body = layout.panel(f"vitrail_{group}", default_closed=group == "run")
         header.label(text=properties.GROUP_LABELS.get(group, group.title()))
         if body is not None:
-            for name in names:
+            for name in names + (extra or {}).get(group, []):
                 body.prop(settings, name)
 
 
@@ -38,8 +39,10 @@ class IMAGE_PT_vitrail_stained_glass(bpy.types.Panel):
         button = column.operator(IMAGE_OT_vitrail_stained_glass.bl_idname, icon="PLAY")
         properties.copy_parameters(settings, button)
         button.replace_source = settings.replace_source
+        button.density_image = settings.density_image.name if settings.density_image else ""
         layout.prop(settings, "replace_source")
-        draw_parameters(layout, settings, {"pattern", "effects", "run"})
+        groups = {"pattern", "effects", "run"}
+        draw_parameters(layout, settings, groups, extra={"pattern": ["density_image"]})
 
 
 class RENDER_PT_vitrail_stained_glass(bpy.types.Panel):

@@ -12,12 +12,14 @@ and the operator reports it.
 """
 
 import bpy
+import numpy as np
 from bpy.props import (
     BoolProperty,
     EnumProperty,
     FloatProperty,
     FloatVectorProperty,
     IntProperty,
+    PointerProperty,
     StringProperty,
 )
 
@@ -104,7 +106,14 @@ def schema_properties(options: set[str] | None = None) -> dict:
 
 def _value(owner, param):
     value = getattr(owner, param.name)
-    return tuple(value) if param.kind == "color" else value
+    if param.kind == "color":
+        return tuple(value)
+    if param.kind == "float":
+        # Blender keeps float properties as float32: 0.05 comes back as 0.0500000007.  The
+        # shortest decimal that gives the same float32 is what the user typed, and what the
+        # command line and GIMP pass, so the same settings give the same mosaic everywhere.
+        return float(str(np.float32(value)))
+    return value
 
 
 def params_from(owner) -> Params:
@@ -134,6 +143,12 @@ def parameters_by_group() -> dict[str, list[str]]:
     return dict(sorted(groups.items(), key=lambda kv: order.index(kv[0]) if kv[0] in order else 99))
 
 
+_DENSITY_HELP = (
+    "Image, the size of the source, that is bright where cells should be smaller "
+    "(section 4.1; see Density strength). None: the same cell size everywhere"
+)
+
+
 class VitrailSettings(bpy.types.PropertyGroup):
     """The scene's stained-glass settings: what the sidebar and the render panel show."""
 
@@ -143,6 +158,11 @@ class VitrailSettings(bpy.types.PropertyGroup):
             name="Replace the source",
             description="Write the mosaic into the source image instead of a new image",
             default=False,
+        ),
+        "density_image": PointerProperty(
+            type=bpy.types.Image,
+            name="Density map",
+            description=_DENSITY_HELP,
         ),
         "use_render": BoolProperty(
             name="Stained glass the render",
@@ -167,6 +187,12 @@ OPERATOR_PROPERTIES = {
         name="Replace the source",
         description="Write the mosaic into the source image instead of a new image",
         default=False,
+        options={"SKIP_SAVE"},
+    ),
+    "density_image": StringProperty(
+        name="Density map",
+        description="Name of the density map image: " + _DENSITY_HELP,
+        default="",
         options={"SKIP_SAVE"},
     ),
 }

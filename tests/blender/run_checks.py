@@ -138,6 +138,26 @@ def alpha_image(out: Path, results: dict) -> None:
     save_png(bpy.data.images["faded stained glass"], out / "alpha.png")
 
 
+def density_map(out: Path, results: dict) -> None:
+    """A density map (bright on the right: smaller cells there) from an image of the file."""
+    photo = bpy.data.images[CHELSEA.name]
+    width, height = photo.size
+    ramp = np.zeros((height, width, 4), np.float32)
+    ramp[..., :3] = np.linspace(0.0, 1.0, width, dtype=np.float32)[None, :, None]
+    ramp[..., 3] = 1.0
+    density = bpy.data.images.new("density", width, height, alpha=True)
+    density.pixels.foreach_set(ramp.reshape(-1))
+    save_png(density, out / "density.png")
+    photo.name = "dense"
+    try:
+        state = run_operator(image_name="dense", density_image="density", density_strength=3.0)
+    finally:
+        photo.name = CHELSEA.name
+    assert state == {"FINISHED"}
+    save_png(bpy.data.images["dense stained glass"], out / "density_mosaic.png")
+    results["errors_density"] = error_of(image_name=CHELSEA.name, density_image="nothing")
+
+
 def script_function(module, results: dict) -> None:
     """The documented function gives what the operator gives."""
     photo = bpy.data.images.load(str(CHELSEA), check_existing=False)
@@ -241,6 +261,12 @@ def schema_properties(module, results: dict) -> None:
                         mismatches.append(f"{owner_name}.{param.name}: {what} {theirs}")
     results["schema_mismatches"] = mismatches
     results["schema_names"] = [p.name for p in SCHEMA]
+    # Float properties are float32 in Blender; the defaults must still reach the engine as
+    # the schema's decimals (0.05, not 0.0500000007), like the CLI's.
+    fresh = bpy.data.scenes.new("defaults")
+    params = module.properties.params_from(fresh.vitrail)
+    results["defaults_exact"] = params == module.vitrail.Params()
+    bpy.data.scenes.remove(fresh)
 
 
 class RecordingLayout:
@@ -383,6 +409,7 @@ def main() -> int:
     replace_source(results)
     float_image(out, results)
     alpha_image(out, results)
+    density_map(out, results)
     script_function(module, results)
     modal_path(module, results)
     schema_properties(module, results)

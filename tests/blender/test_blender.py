@@ -126,6 +126,15 @@ def test_alpha_is_preserved(blender_run, engine):
     assert_same_picture(read_png(out / "alpha.png"), expected, "mosaic with alpha")
 
 
+def test_density_map_makes_smaller_cells_where_bright(blender_run, engine):
+    out, results, _ = blender_run
+    params = engine.Params(**{**results["params"], "density_strength": 3.0})
+    density = read_png(out / "density.png")
+    expected = engine.stained_glass(read_png(CHELSEA), params, density=density)
+    assert_same_picture(read_png(out / "density_mosaic.png")[..., :3], expected, "density")
+    assert "there is no density map image named 'nothing'" in results["errors_density"]
+
+
 def test_redo_gives_the_same_output(blender_run):
     _, results, _ = blender_run
     assert results["redo_same"]
@@ -164,6 +173,7 @@ def test_escape_cancels_and_leaves_the_image_alone(blender_run):
 def test_properties_are_generated_from_the_schema(blender_run):
     _, results, _ = blender_run
     assert results["schema_mismatches"] == []
+    assert results["defaults_exact"], "float32 properties must give the schema's decimals"
     assert "cell_size" in results["schema_names"] and "key_every" in results["schema_names"]
 
 
