@@ -10,7 +10,6 @@ unless parameters are given (``cell_size=40``).  ``make bench-blender`` runs it.
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -74,4 +73,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    os._exit(main())
+    blender_session.exit(main())

@@ -7,8 +7,13 @@ unimportable, because the engine's core must not need them inside Blender.
 """
 
 import os
+import shutil
 import sys
 import tempfile
+
+# The user folder start() made itself, removed by exit(); the extension's scipy alone
+# takes 180 MB there.
+_MADE: list[str] = []
 
 
 def block_modules(*names: str) -> None:
@@ -18,8 +23,14 @@ def block_modules(*names: str) -> None:
 
 
 def start(user_resources: str | None = None):
-    """Import ``bpy`` with its user folders in ``user_resources`` (a new temp dir by default)."""
-    folder = user_resources or tempfile.mkdtemp(prefix="vitrail-blender-")
+    """Import ``bpy`` with its user folders in ``user_resources`` (by default a new
+    temporary folder, which :func:`exit` removes)."""
+    if user_resources is None:
+        folder = tempfile.mkdtemp(prefix="vitrail-blender-")
+        _MADE.append(folder)
+    else:
+        folder = str(user_resources)
+        os.makedirs(folder, exist_ok=True)
     os.environ["BLENDER_USER_RESOURCES"] = folder
     block_modules("PIL", "png")
     import bpy
@@ -40,3 +51,13 @@ def install(bpy, zip_path: str):
     if not hasattr(bpy.types, "IMAGE_OT_vitrail_stained_glass"):
         raise RuntimeError("the extension installed but its operator is not registered")
     return module
+
+
+def exit(code: int) -> None:
+    """Leave at once, through os._exit (skipping the teardown noise of Blender as a module),
+    after removing the temporary user folder."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    for folder in _MADE:
+        shutil.rmtree(folder, ignore_errors=True)
+    os._exit(code)

@@ -6,7 +6,6 @@ A small Cycles scene (Suzanne on a floor, two lights) rendered twice: as Cycles 
 and with "Stained glass the render" on; the picture puts the two side by side.
 """
 
-import os
 import sys
 import tempfile
 from pathlib import Path
@@ -97,4 +96,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    os._exit(main())
+    blender_session.exit(main())

@@ -10,7 +10,6 @@ which scipy the add-on got).
 
 import hashlib
 import json
-import os
 import shutil
 import sys
 import time
@@ -20,7 +19,9 @@ from types import SimpleNamespace
 sys.path.insert(0, str(Path(__file__).parent))
 import blender_session  # noqa: E402  (must come first: it sets Blender up)
 
-bpy, USER_FOLDER = blender_session.start()
+# Blender's user folder (the installed extension, its scipy) goes beside the outputs: the
+# tests read the vendored engine and scipy from there, and pytest cleans its tmp folders.
+bpy, USER_FOLDER = blender_session.start(str(Path(sys.argv[2]) / "blender-user"))
 import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
@@ -422,7 +423,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    code = main()
-    sys.stdout.flush()
-    # Leaving Blender through its own exit avoids teardown noise of the module build.
-    os._exit(code)
+    blender_session.exit(main())
