@@ -1,4 +1,4 @@
-"""Render the picture of docs/blender.md in headless Blender with the installed extension.
+"""Render the Blender picture of README.md (docs/img/blender.png) in headless Blender with the installed extension.
 
     python tests/blender/make_docs_picture.py ZIP docs/img/blender.png
 
