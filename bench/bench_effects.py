@@ -21,7 +21,6 @@ from PIL import Image
 import vitrail
 from vitrail._lattice import hex_lattice_sites
 from vitrail._render import render_mosaic
-from vitrail._voronoi import CpuBackend
 
 PHOTO = Path(__file__).resolve().parents[1] / "engine" / "vitrail" / "data" / "chelsea.png"
 OUT = Path(__file__).resolve().parent / "out"
@@ -59,16 +58,11 @@ def peakmem_render(pattern: vitrail.Pattern, params: vitrail.Params) -> float:
 
 
 def side_by_side(path: Path, *, interval: float = 10.0, scale: float = 2.0) -> None:
-    """Write input | flat mosaic | lead lines | lead and glass of the photograph."""
+    """Write input | flat mosaic | lead lines | lead and glass of the optimised photograph."""
     rgb = np.asarray(Image.open(PHOTO).convert("RGB"), np.float32) / 255.0
     h, w = rgb.shape[:2]
-    xy = hex_lattice_sites((h, w), interval=interval, jitter=0.6, seed=1)
-    labels = CpuBackend().labels(xy, (h, w)).ravel()
-    area = np.bincount(labels, minlength=len(xy))
-    colors = np.stack(
-        [np.bincount(labels, rgb[..., c].ravel(), len(xy)) / area for c in range(3)], axis=1
-    )
-    pattern = vitrail.Pattern((h, w), np.arange(len(xy)), xy, colors, None, vitrail.Params())
+    # The optimised pattern (sections 3-4), as a user gets it.
+    pattern = vitrail.optimize(rgb, cell_size=interval, seed=1, backend="cpu")
     defaults = vitrail.Params()
     panels = [
         np.asarray(
