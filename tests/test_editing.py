@@ -16,12 +16,13 @@ def test_move_add_delete_then_refine(shapes, pattern):
     ids = pattern.ids
     x, y = (int(v) for v in pattern.xy[3])
     free = next(
-        (x + dx, y) for dx in (1, -1, 2, -2)
+        (x + dx, y)
+        for dx in (1, -1, 2, -2)
         if 0 <= x + dx < 64 and not ((pattern.xy[:, 0] == x + dx) & (pattern.xy[:, 1] == y)).any()
     )
     edited = pattern.moved(int(ids[3]), *free)
-    edited, new_id = edited.added(1, 1) if not ((pattern.xy == [1, 1]).all(1)).any() else (
-        edited.added(2, 2)
+    edited, new_id = (
+        edited.added(1, 1) if not ((pattern.xy == [1, 1]).all(1)).any() else (edited.added(2, 2))
     )
     edited = edited.deleted(int(ids[0]))
     assert new_id == int(ids[-1]) + 1

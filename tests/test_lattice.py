@@ -45,7 +45,10 @@ def test_density_map_makes_cells_smaller_where_bright():
     assert 3.0 < right / left < 5.0
     # Same through the public API, and a uint8 grey image works as a map.
     pattern = vitrail.optimize(
-        np.zeros((120, 240, 3), np.uint8), cell_size=16, global_iterations=0, local_sweeps=0,
+        np.zeros((120, 240, 3), np.uint8),
+        cell_size=16,
+        global_iterations=0,
+        local_sweeps=0,
         density=(density * 255).astype(np.uint8),
     )
     assert len(pattern) == len(xy) or abs(len(pattern) - len(xy)) < 0.1 * len(xy)

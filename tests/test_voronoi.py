@@ -48,8 +48,22 @@ def test_fast_labels_are_nearest_even_when_ties_differ():
 def test_tie_rule_with_many_cocircular_sites():
     # Up to 12 sites on one circle (integer points of radius 5) plus random ones: all are
     # equidistant from the centre pixel, and the lowest index must win there.
-    ring = np.array([(5, 0), (4, 3), (3, 4), (0, 5), (-3, 4), (-4, 3), (-5, 0), (-4, -3),
-                     (-3, -4), (0, -5), (3, -4), (4, -3)])
+    ring = np.array(
+        [
+            (5, 0),
+            (4, 3),
+            (3, 4),
+            (0, 5),
+            (-3, 4),
+            (-4, 3),
+            (-5, 0),
+            (-4, -3),
+            (-3, -4),
+            (0, -5),
+            (3, -4),
+            (4, -3),
+        ]
+    )
     rng = np.random.default_rng(0)
     for _ in range(100):
         centre = rng.integers(6, 25, 2)

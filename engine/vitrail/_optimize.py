@@ -262,7 +262,7 @@ class _LocalStep:
         for cls in np.unique(size_class):
             part = sites[size_class == cls]
             # Bound the memory of one evaluation: about WINDOW_PIXELS window pixels.
-            per_site = float(2.0 ** cls) ** 2
+            per_site = float(2.0**cls) ** 2
             chunk = max(1, int(WINDOW_PIXELS // per_site))
             for start in range(0, len(part), chunk):
                 retry.append(

@@ -177,18 +177,33 @@ def build_parser() -> argparse.ArgumentParser:
 
     m = sub.add_parser("mosaic", help="make the mosaic of one image")
     m.add_argument("input", help="image file (PNG, TIFF, JPEG, WebP, BMP; 8 or 16 bit)")
-    m.add_argument("-o", "--output", required=True,
-                   help="output file; the type follows the suffix (.png .tif .jpg .webp .svg)")
-    m.add_argument("--density", metavar="IMAGE",
-                   help="grey image of the same size: cells are smaller where it is bright")
-    m.add_argument("--sites", metavar="JSON",
-                   help="start from this site layout (edited by hand) and refine it")
+    m.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        help="output file; the type follows the suffix (.png .tif .jpg .webp .svg)",
+    )
+    m.add_argument(
+        "--density",
+        metavar="IMAGE",
+        help="grey image of the same size: cells are smaller where it is bright",
+    )
+    m.add_argument(
+        "--sites", metavar="JSON", help="start from this site layout (edited by hand) and refine it"
+    )
     m.add_argument("--save-sites", metavar="JSON", help="also save the final site layout")
     m.add_argument("--svg", metavar="SVG", help="also write the mosaic as SVG")
-    m.add_argument("--pattern", metavar="SVG",
-                   help="also write a numbered cutting pattern with a glass colour legend")
-    m.add_argument("--max-megapixels", type=float, default=DEFAULT_MAX_MEGAPIXELS,
-                   help="refuse larger images (decompression-bomb guard) [%(default)s]")
+    m.add_argument(
+        "--pattern",
+        metavar="SVG",
+        help="also write a numbered cutting pattern with a glass colour legend",
+    )
+    m.add_argument(
+        "--max-megapixels",
+        type=float,
+        default=DEFAULT_MAX_MEGAPIXELS,
+        help="refuse larger images (decompression-bomb guard) [%(default)s]",
+    )
     m.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     add_schema_options(m)
     m.set_defaults(run=run_mosaic)

@@ -1,4 +1,4 @@
-"""Render the Blender picture of README.md (docs/img/blender.png) in headless Blender with the installed extension.
+"""Render README.md's Blender picture (docs/img/blender.png) in headless Blender.
 
     python tests/blender/make_docs_picture.py ZIP docs/img/blender.png
 

@@ -167,4 +167,5 @@ def test_schema_loads_without_numpy(tmp_path):
 def test_gimp_docs_describe_every_option():
     docs = (Path(__file__).resolve().parents[2] / "README.md").read_text()
     for a in FILTER_ARGS:
-        assert f"| {a.label} |" in docs or a.group == "animation", f"README.md (GIMP section) lacks {a.label}"
+        missing = f"README.md (GIMP section) lacks {a.label}"
+        assert f"| {a.label} |" in docs or a.group == "animation", missing
