@@ -216,6 +216,31 @@ def _batches(xy: np.ndarray, active: np.ndarray, rng: np.random.Generator) -> li
     return groups
 
 
+@dataclass
+class _Moves:
+    """One group's evaluation: per site its best move, per candidate pixel its change.
+
+    ``k`` is each candidate pixel's site (position in ``sites``), ``px, py`` its pixel and
+    ``slot`` its other cell's column in ``table`` (nb, kk); ``jj, pi`` list the (move,
+    candidate) pairs whose owner changes, with ``sign`` +1 where the pixel joins the site.
+    """
+
+    sites: np.ndarray
+    best_j: np.ndarray
+    gain: np.ndarray
+    tx: np.ndarray
+    ty: np.ndarray
+    k: np.ndarray
+    pi: np.ndarray
+    jj: np.ndarray
+    sign: np.ndarray
+    px: np.ndarray
+    py: np.ndarray
+    slot: np.ndarray
+    table: np.ndarray
+    kk: int
+
+
 class _LocalStep:
     """Exact one-site-at-a-time optimisation, evaluated for independent groups together."""
 
@@ -445,85 +470,45 @@ class _LocalStep:
         apply = movers & ~stale
         if apply.any():
             self._apply(
+                _Moves(sites, best_j, gain, tx, ty, k, pi, jj, sign, px, py, slot, table, kk),
                 apply,
-                sites,
-                best_j,
-                gain,
-                tx,
-                ty,
-                k,
-                pi,
-                jj,
-                sign,
-                px,
-                py,
-                slot,
-                table,
-                Wn,
-                Sn,
-                Qn,
-                es_new,
-                Wo,
-                So,
-                Qo,
-                eo_new,
-                touched,
+                (Wn, Sn, Qn, es_new),
+                (Wo, So, Qo, eo_new, touched),
                 cs,
-                kk,
             )
             applied = apply[mod_site]
             next_active[mod_cell[applied]] = True  # changed cells may now have better moves
         return sites[stale | at_edge]
 
-    def _apply(
-        self,
-        apply,
-        sites,
-        best_j,
-        gain,
-        tx,
-        ty,
-        k,
-        pi,
-        jj,
-        sign,
-        px,
-        py,
-        slot,
-        table,
-        Wn,
-        Sn,
-        Qn,
-        es_new,
-        Wo,
-        So,
-        Qo,
-        eo_new,
-        touched,
-        cs,
-        kk,
-    ):
-        """Commit the chosen moves: labels, sums, energies, positions, colours."""
+    def _apply(self, mv: _Moves, apply, mover_sums, other_sums, cs) -> None:
+        """Commit the chosen moves: labels, sums, energies, positions, colours.
+
+        ``mover_sums`` are the moving cells' new (W, S, Q, E) per (site, move);
+        ``other_sums`` the other cells' new (W, S, Q, E, touched) per (site, move, slot).
+        """
         st, ref = self.s, self.s.ref
         W, S, Q = st.stats.W, st.stats.S, st.stats.Q
-        xy, w = st.xy, self.w
-        chosen = apply[k[pi]] & (jj == best_j[k[pi]])
-        cp = pi[chosen]
-        newlab = np.where(sign[chosen] > 0, sites[k[cp]], table[k[cp], slot[cp]])
-        st.labels.reshape(-1)[py[cp] * w + px[cp]] = newlab
-        ga = np.nonzero(apply)[0] * 8 + best_j[apply]
-        moved = sites[apply]
+        xy = st.xy
+        k = mv.k
+        chosen = apply[k[mv.pi]] & (mv.jj == mv.best_j[k[mv.pi]])
+        cp = mv.pi[chosen]
+        newlab = np.where(mv.sign[chosen] > 0, mv.sites[k[cp]], mv.table[k[cp], mv.slot[cp]])
+        st.labels.reshape(-1)[mv.py[cp] * self.w + mv.px[cp]] = newlab
+        ga = np.nonzero(apply)[0] * 8 + mv.best_j[apply]
+        moved = mv.sites[apply]
+        Wn, Sn, Qn, es_new = mover_sums
         W[moved], S[moved], Q[moved] = Wn[ga], Sn[ga], Qn[ga]
         st.cell_e[moved] = es_new[ga]
-        go = (ga[:, None] * kk + np.arange(kk)[None, :]).reshape(-1)
+        Wo, So, Qo, eo_new, touched = other_sums
+        go = (ga[:, None] * mv.kk + np.arange(mv.kk)[None, :]).reshape(-1)
         go = go[touched[go]]
-        co = np.repeat(table, 8, axis=0).reshape(-1)[go]
+        co = np.repeat(mv.table, 8, axis=0).reshape(-1)[go]
         W[co], S[co], Q[co] = Wo[go], So[go], Qo[go]
         st.cell_e[co] = eo_new[go]
-        self.energy += float(gain[apply].sum())
+        self.energy += float(mv.gain[apply].sum())
         old = xy[moved].copy()
-        xy[moved, 0] = tx[apply, best_j[apply]]
-        xy[moved, 1] = ty[apply, best_j[apply]]
+        xy[moved, 0] = mv.tx[apply, mv.best_j[apply]]
+        xy[moved, 1] = mv.ty[apply, mv.best_j[apply]]
         self.occ[old[:, 1], old[:, 0]] = -1
         self.occ[xy[moved, 1], xy[moved, 0]] = moved.astype(np.int32)
         if cs is not None:
