@@ -1,3 +1,5 @@
+import os
+
 import numpy as np
 import pytest
 from PIL import Image
@@ -141,3 +143,13 @@ def test_demo(tmp_path, capsys):
     assert main(["demo", "-o", str(out), "--cell-size", "30", "-q"]) == 0
     assert "bundled sample photo" in capsys.readouterr().out
     assert Image.open(out).size == (451, 300)
+
+
+def test_outputs_get_ordinary_permissions(tmp_path, photo):
+    out = tmp_path / "out.png"
+    umask = os.umask(0o022)
+    try:
+        assert main(["mosaic", str(photo), "-o", str(out), *FAST]) == 0
+    finally:
+        os.umask(umask)
+    assert out.stat().st_mode & 0o777 == 0o644

@@ -69,7 +69,8 @@ def test_cli_options_are_generated_from_the_schema():
     mosaic = parser._subparsers._group_actions[0].choices["mosaic"]
     options = {o for a in mosaic._actions for o in a.option_strings}
     for p in SCHEMA:
-        assert "--" + p.name.replace("_", "-") in options
+        flag = "--" + p.name.replace("_", "-")
+        assert (flag in options) == (p.group != "animation"), flag
 
 
 def test_public_api_listed():

@@ -43,10 +43,18 @@ def _describe(p: Param) -> str:
     return text.replace("%", "%%")
 
 
-def add_schema_options(parser: argparse.ArgumentParser) -> None:
-    """One option per schema parameter; unset options stay unset (SUPPRESS)."""
+def add_schema_options(
+    parser: argparse.ArgumentParser, *, skip_groups: tuple[str, ...] = ()
+) -> None:
+    """One option per schema parameter; unset options stay unset (SUPPRESS).
+
+    ``skip_groups`` leaves out parameters that mean nothing for the command (a still
+    image has no key frames).
+    """
     groups = {}
     for p in SCHEMA:
+        if p.group in skip_groups:
+            continue
         if p.group not in groups:
             groups[p.group] = parser.add_argument_group(f"{p.group} options")
         g = groups[p.group]
@@ -205,13 +213,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="refuse larger images (decompression-bomb guard) [%(default)s]",
     )
     m.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    add_schema_options(m)
+    add_schema_options(m, skip_groups=("animation",))
     m.set_defaults(run=run_mosaic)
 
     d = sub.add_parser("demo", help="make the mosaic of a bundled sample photo")
     d.add_argument("-o", "--output", default="vitrail-demo.png", help="[%(default)s]")
     d.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    add_schema_options(d)
+    add_schema_options(d, skip_groups=("animation",))
     d.set_defaults(run=run_demo)
 
     from . import _cli_animate  # imports this module, so it is loaded only now
