@@ -623,6 +623,14 @@ def generate_from(
     )
     history.update(global_iterations=iters, time_global=time.perf_counter() - t0)
     history["global"] = state.energy
+    state = _local(state, params, backend, report, history)
+    if ids is None:
+        ids = np.arange(len(state.xy), dtype=np.int64)
+    return _finish(state, np.array(ids, np.int64), params, history, alpha)
+
+
+def _local(state: State, params, backend, report: Reporter, history: dict) -> State:
+    """The local step (on the backend's own, if it has one), recorded in ``history``."""
     t0 = time.perf_counter()
     state, record = getattr(backend, "local_step", local_step)(
         state, params.local_sweeps, params.local_tolerance, params.seed, report
@@ -635,9 +643,7 @@ def generate_from(
         local_evaluations=record["evaluations"],
         predicted=record["predicted_energy"],
     )
-    if ids is None:
-        ids = np.arange(len(state.xy), dtype=np.int64)
-    return _finish(state, np.array(ids, np.int64), params, history, alpha)
+    return state
 
 
 def refine(color, alpha, pattern: Pattern, params, backend, report: Reporter) -> Pattern:
@@ -646,14 +652,5 @@ def refine(color, alpha, pattern: Pattern, params, backend, report: Reporter) ->
     xy = pattern.xy.copy()
     state = State(ref, xy, backend.labels(xy, ref.shape), params.color_rule)
     history = {"initial": state.energy, "cells": len(xy)}
-    t0 = time.perf_counter()
-    state, record = getattr(backend, "local_step", local_step)(
-        state, params.local_sweeps, params.local_tolerance, params.seed, report
-    )
-    history.update(
-        local=state.energy,
-        time_local=time.perf_counter() - t0,
-        local_sweeps=record["sweeps"],
-        predicted=record["predicted_energy"],
-    )
+    state = _local(state, params, backend, report, history)
     return _finish(state, pattern.ids.copy(), params, history, alpha)
