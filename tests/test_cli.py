@@ -153,3 +153,14 @@ def test_outputs_get_ordinary_permissions(tmp_path, photo):
     finally:
         os.umask(umask)
     assert out.stat().st_mode & 0o777 == 0o644
+
+
+def test_out_of_memory_is_a_clear_error(tmp_path, photo, monkeypatch, capsys):
+    def too_big(*args, **kwargs):
+        raise MemoryError
+
+    monkeypatch.setattr("vitrail._mosaic.optimize", too_big)
+    out = tmp_path / "out.png"
+    assert main(["mosaic", str(photo), "-o", str(out), *FAST]) == 1
+    assert "not enough memory for this image" in capsys.readouterr().err
+    assert not out.exists()

@@ -242,6 +242,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("\nvitrail: interrupted; nothing was written", file=sys.stderr)
         return 130
+    except MemoryError:
+        print(
+            "\nvitrail: error: not enough memory for this image (the engine needs about "
+            "150 bytes a pixel); use a smaller image or fewer cells; nothing was written",
+            file=sys.stderr,
+        )
+        return 1
     except OSError as e:
         print(f"\nvitrail: error: {e}", file=sys.stderr)
         return 1
