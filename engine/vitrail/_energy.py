@@ -21,7 +21,7 @@ class Reference:
 
     color: np.ndarray  # (P, C) float32
     w: np.ndarray  # (P,) float32, alpha or ones
-    wc: np.ndarray  # (P, C) float64, w * color
+    wc: np.ndarray  # (C, P) float64, w * color, channel-major
     q: np.ndarray  # (P,) float64, w * |color|^2
     shape: tuple[int, int]
 
@@ -33,8 +33,9 @@ class Reference:
             np.ones(h * w, np.float32) if alpha is None else alpha.reshape(-1).astype(np.float32)
         )
         # float64 sums: E = Q - |S|^2 / W cancels, so float32 inputs would cost digits.
-        wc = flat * weight[:, None].astype(np.float64)
-        q = (wc * flat).sum(axis=1)
+        # Stored channel-major, (C, P): bincount then reads each channel without a copy.
+        wc = np.ascontiguousarray((flat * weight[:, None].astype(np.float64)).T)
+        q = (wc.T * flat).sum(axis=1)
         return cls(flat, weight, wc, q, (h, w))
 
     @property
@@ -59,7 +60,7 @@ class CellStats:
         lab = labels.reshape(-1)
         W = np.bincount(lab, weights=ref.w, minlength=n)
         S = np.stack(
-            [np.bincount(lab, weights=ref.wc[:, c], minlength=n) for c in range(ref.channels)],
+            [np.bincount(lab, weights=ref.wc[c], minlength=n) for c in range(ref.channels)],
             axis=1,
         )
         Q = np.bincount(lab, weights=ref.q, minlength=n)

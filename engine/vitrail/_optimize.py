@@ -405,7 +405,7 @@ class _LocalStep:
         sign = np.where(is_in[pi], -1.0, 1.0)
         pix = py[pi] * w + px[pi]
         pwt = ref.w[pix] * sign
-        pwc = ref.wc[pix] * sign[:, None]
+        pwc = ref.wc[:, pix].T * sign[:, None]
         pq = ref.q[pix] * sign
         chan = ref.channels
         W, S, Q = st.stats.W, st.stats.S, st.stats.Q
