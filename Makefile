@@ -6,7 +6,7 @@ PYTHON := $(BIN)/python
 # Kept for the host-adapter fragments in mk/ (they expect VENV and PY).
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: all venv gl-deps demo test test-oldest bench lint format clean
+.PHONY: all venv gl-deps demo test test-fast test-oldest bench lint format clean
 
 all: test
 
@@ -37,8 +37,13 @@ gl-deps:
 		|| echo "gl-deps: could not install $$missing; the GL tests will be skipped"; \
 	fi
 
-## make test: install the test dependencies, then run every test.
-test: venv gl-deps
+## make test: install every test dependency, then run every test: the main suite, the
+## engine on the oldest numpy/scipy, the GIMP filter in real GIMP 3 and the Blender
+## extension in headless Blender (the last two fetch GIMP 3 and bpy once, then reuse them).
+test: test-fast test-oldest test-gimp test-blender
+
+## make test-fast: the main suite only (engine, CLI, effects, animation, GL on llvmpipe).
+test-fast: venv gl-deps
 	$(BIN)/pytest
 
 ## make bench: the benchmark tables (see bench/README.md).
