@@ -216,6 +216,15 @@ def _batches(xy: np.ndarray, active: np.ndarray, rng: np.random.Generator) -> li
     return groups
 
 
+def requeue(pending: list[np.ndarray], retry: np.ndarray) -> None:
+    """Put retried sites into the next group; its overlap check keeps that exact."""
+    if len(retry):
+        if pending:
+            pending[0] = np.r_[pending[0], retry]
+        else:
+            pending.append(retry)
+
+
 @dataclass
 class _Moves:
     """One group's evaluation: per site its best move, per candidate pixel its change.
@@ -540,13 +549,7 @@ def local_step(
         next_active = np.zeros(step.n, bool)
         pending = _batches(state.xy, active, rng)
         while pending:
-            retry = step.run_group(pending.pop(0), boxes, next_active)
-            if len(retry):
-                # Retried sites join the next group; its overlap check keeps that exact.
-                if pending:
-                    pending[0] = np.r_[pending[0], retry]
-                else:
-                    pending.append(retry)
+            requeue(pending, step.run_group(pending.pop(0), boxes, next_active))
         done = sweep + 1
         active = next_active
         if not active.any() or start <= 0 or (start - step.energy) / start < tolerance:

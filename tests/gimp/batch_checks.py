@@ -279,34 +279,18 @@ def pixels_check(kind):
     return f"max difference {diff:.2e}"
 
 
-@check
-def check_pixels_rgb8():
-    return pixels_check("rgb8")
+def _pixels_check_of(kind):
+    """The pixel check of one image kind, named check_pixels_<kind> for the report."""
+
+    def fn():
+        return pixels_check(kind)
+
+    fn.__name__ = f"check_pixels_{kind}"
+    return fn
 
 
-@check
-def check_pixels_rgba8():
-    return pixels_check("rgba8")
-
-
-@check
-def check_pixels_grey8():
-    return pixels_check("grey8")
-
-
-@check
-def check_pixels_greya8():
-    return pixels_check("greya8")
-
-
-@check
-def check_pixels_rgb16():
-    return pixels_check("rgb16")
-
-
-@check
-def check_pixels_rgbaf32():
-    return pixels_check("rgbaf32")
+for _kind in ("rgb8", "rgba8", "grey8", "greya8", "rgb16", "rgbaf32"):
+    check(_pixels_check_of(_kind))
 
 
 @check

@@ -123,12 +123,7 @@ def local_step(backend, state, sweeps: int, tolerance: float, seed: int, report:
                     cones.draw_second(math.ceil(gpu.reach) + 2)
                 retry = sites[status == _STALE]
                 conflicts += len(retry)
-                if len(retry):
-                    # Retried sites join the next group; its overlap check keeps that exact.
-                    if pending:
-                        pending[0] = np.r_[pending[0], retry]
-                    else:
-                        pending.append(retry)
+                _optimize.requeue(pending, retry)
             done = sweep + 1
             active = np.frombuffer(groups.active.read(), np.int32) != 0
             if not active.any() or start <= 0 or (start - energy) / start < tolerance:
