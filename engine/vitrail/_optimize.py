@@ -82,7 +82,16 @@ class State:
 
 
 def _estimate_moves(state: State) -> np.ndarray:
-    """Approximate dE (N, 8) of every site's 8 moves from one 3x3 scan (section 4.2)."""
+    """Approximate dE (N, 8) of every site's 8 moves from one 3x3 scan (section 4.2).
+
+    The paper's assumption: a cell moves with its site without changing its shape or its
+    colour, so a pixel that joins or leaves it only trades the error against its old
+    cell's colour for the error against its new cell's colour.  Under the paper rule the
+    moved cell also takes the colour under its new site pixel; the estimate leaves that
+    out, as the paper's does, and the exact local step (4.3) accounts for it.  (Adding it
+    here made the global step chase single pixels' colours: the global step gained more,
+    but global + local ended lower, and the local step found little left to do.)
+    """
     ref, labels, xy = state.ref, state.labels, state.xy
     h, w = labels.shape
     n = len(xy)
@@ -97,26 +106,14 @@ def _estimate_moves(state: State) -> np.ndarray:
     padded = np.pad(labels, 1, constant_values=-1).reshape(-1)
     at = (pix // w + 1) * (w + 2) + pix % w + 1  # the boundary pixels in the padded image
     dE = np.zeros((n, 8))
-    paper = state.rule == "paper"
-    W, S, Q = state.stats.W, state.stats.S, state.stats.Q
     for j, (dx, dy) in enumerate(MOVES):
         # p joins site a when a moves by d if p - d was a's (the cell translates with it).
         src = padded[at - (dy * (w + 2) + dx)]
         m = np.flatnonzero((src != own) & (src >= 0))
-        s_, o_, Rm, wm = src[m], own[m], R[m], wt[m]
-        if not paper:
-            delta = wm * ((Rm - c[s_]) ** 2).sum(axis=1) - e_own[m]
-            dE[:, j] = np.bincount(s_, delta, n) + np.bincount(o_, delta, n)
-        else:
-            # The moved site takes the colour under its new pixel, for its whole cell.
-            tx = np.clip(xy[:, 0] + dx, 0, w - 1)
-            ty = np.clip(xy[:, 1] + dy, 0, h - 1)
-            cnew64 = ref.color[ty * w + tx].astype(np.float64)
-            cnew = cnew64.astype(np.float32)
-            enter = wm * ((Rm - cnew[s_]) ** 2).sum(axis=1) - e_own[m]
-            leave = wm * (((Rm - c[s_]) ** 2).sum(axis=1) - ((Rm - cnew[o_]) ** 2).sum(axis=1))
-            recolor = cell_energy(W, S, Q, cnew64) - state.cell_e
-            dE[:, j] = np.bincount(s_, enter, n) + np.bincount(o_, leave, n) + recolor
+        s_, o_ = src[m], own[m]
+        # p goes from its own cell to src's: the same change whichever of the two moves.
+        delta = wt[m] * ((R[m] - c[s_]) ** 2).sum(axis=1) - e_own[m]
+        dE[:, j] = np.bincount(s_, delta, n) + np.bincount(o_, delta, n)
     tx = xy[:, 0:1] + MOVES[None, :, 0]
     ty = xy[:, 1:2] + MOVES[None, :, 1]
     dE[(tx < 0) | (tx >= w) | (ty < 0) | (ty >= h)] = np.inf

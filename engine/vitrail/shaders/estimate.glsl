@@ -1,14 +1,14 @@
 #version 450 core
 // The global step's estimate (section 4.2): the change of E_color of every site and each
 // of its 8 moves, assuming the cell moves with its site without changing shape, from the
-// 3x3 neighbourhood of each pixel.  The same sums as vitrail._optimize._estimate_moves,
+// 3x3 neighbourhood of each pixel (under the paper rule too, the cell keeps its colour, as
+// in the paper; the local step accounts for the recolouring).  The same sums as vitrail._optimize._estimate_moves,
 // gathered per site instead of scattered per pixel, so no floating-point atomics are
 // needed: one work group a site, its invocations sharing the window (the cell plus one
 // pixel, the cell's radius coming from cell_sums), then a fixed reduction tree, so the
 // sums come out the same every run.  Then the best move of each site: only that and its
 // gain come back to the CPU.  Like the CPU's, the scan adds in single precision (an
-// estimate needs no more); the recolouring term of the paper's rule, a difference of
-// large sums, is taken in double.
+// estimate needs no more).
 layout(local_size_x = 64) in;
 #include "common"
 
@@ -35,8 +35,6 @@ void main() {
     ivec2 lo = max(s - radius, ivec2(0));
     ivec2 hi = min(s + radius, size - 1);
     ivec2 extent = hi - lo + 1;
-    vec3 cnew[8];
-    for (int j = 0; j < 8; ++j) cnew[j] = vec3(color_at(clamp(s + MOVES[j], ivec2(0), size - 1)));
     float acc[8] = float[8](0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for (int k = lane; k < extent.x * extent.y; k += 64) {
         ivec2 p = lo + ivec2(k % extent.x, k / extent.x);
@@ -55,14 +53,8 @@ void main() {
         for (int j = 0; j < 8; ++j) {
             bool enter = src[j] == i && own != i;
             bool leave = own == i && src[j] != i && src[j] >= 0;
-            if (RULE_PAPER == 0) {
-                // p goes from own to src: the same change whichever of the two moves.
-                if (enter || leave) acc[j] += w * sqf(r, src[j]) - e_own;
-            } else if (enter) {
-                acc[j] += w * dot(r - cnew[j], r - cnew[j]) - e_own;
-            } else if (leave) {
-                acc[j] += w * (sqf(r, src[j]) - dot(r - cnew[j], r - cnew[j]));
-            }
+            // p goes from own to src: the same change whichever of the two moves.
+            if (enter || leave) acc[j] += w * sqf(r, src[j]) - e_own;
         }
     }
     for (int j = 0; j < 8; ++j) partial[j][lane] = acc[j];
@@ -80,10 +72,6 @@ void main() {
             ivec2 t = s + MOVES[j];
             if (!inside(t)) continue;
             double d = double(partial[j][0]);
-            if (RULE_PAPER == 1) {
-                // The moved site takes the colour under its new pixel, for its whole cell.
-                d += energy_with(W[i], load3(i, false), Q[i], color_at(t)) - cell_e[i];
-            }
             if (b < 0 || d < bestd) { b = j; bestd = d; }
         }
         best[i] = b;
