@@ -70,11 +70,15 @@ clean:
 OLDEST := .venv-oldest
 $(OLDEST)/.installed-stamp: pyproject.toml
 	$(PY) -m venv $(OLDEST)
-	$(OLDEST)/bin/pip install -q "numpy==1.26.4" "scipy==1.11.4" pillow pypng pytest hypothesis
+	$(OLDEST)/bin/pip install -q "numpy==1.26.4" "scipy==1.11.4" pillow pypng pytest hypothesis \
+		numba
 	touch $@
 
+## With numba (as pip installs vitrail), then the optimiser again without (as in Blender).
 test-oldest: $(OLDEST)/.installed-stamp
 	PYTHONPATH=engine $(OLDEST)/bin/python -m pytest -q -p no:cacheprovider \
 		tests/test_schema.py tests/test_pixels.py tests/test_voronoi.py tests/test_lattice.py \
 		tests/test_optimize.py tests/test_editing.py tests/test_progress.py tests/test_cli.py \
-		tests/test_effects.py tests/test_diagram.py tests/test_svg.py
+		tests/test_effects.py tests/test_diagram.py tests/test_svg.py tests/test_kernels.py
+	VITRAIL_NUMBA=0 PYTHONPATH=engine $(OLDEST)/bin/python -m pytest -q -p no:cacheprovider \
+		tests/test_voronoi.py tests/test_optimize.py tests/test_editing.py tests/test_kernels.py

@@ -4,6 +4,17 @@ import numpy as np
 import pytest
 from synthetic import flat_shapes
 
+from vitrail import _kernels
+
+
+@pytest.fixture(params=["compiled", "numpy"])
+def engine_path(request, monkeypatch):
+    """Run a test on the compiled (numba) inner loops and again on the numpy ones."""
+    if request.param == "compiled" and not _kernels.AVAILABLE:
+        pytest.skip("numba is not installed")
+    monkeypatch.setattr(_kernels, "AVAILABLE", request.param == "compiled")
+    return request.param
+
 
 @pytest.fixture
 def shapes() -> np.ndarray:

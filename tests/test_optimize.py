@@ -4,6 +4,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import vitrail
+from vitrail import _kernels
 from vitrail import _optimize as opt
 from vitrail._energy import Reference, direct_energy
 from vitrail._lattice import hex_lattice_sites
@@ -11,6 +12,24 @@ from vitrail._progress import Reporter
 from vitrail._voronoi import CpuBackend
 
 BACKEND = CpuBackend()
+
+# Both local steps: compiled (numba, site by site) and numpy (groups of sites).
+LOCAL = pytest.mark.parametrize(
+    "local",
+    [
+        pytest.param(opt._local_numpy, id="numpy"),
+        pytest.param(
+            opt._local_compiled,
+            id="compiled",
+            marks=pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed"),
+        ),
+    ],
+)
+
+
+@pytest.fixture(autouse=True)
+def _both_paths(engine_path):
+    """Every test here runs on the compiled and on the numpy inner loops."""
 
 
 def fresh_state(img, xy, rule, alpha=None):
@@ -25,12 +44,13 @@ def recomputed(state):
     return labels, direct_energy(state.ref, labels, scratch.colors)
 
 
+@LOCAL
 @pytest.mark.parametrize("rule", ["mean", "paper"])
-def test_local_step_prediction_equals_recomputed_energy(shapes, rule):
+def test_local_step_prediction_equals_recomputed_energy(shapes, rule, local):
     xy = hex_lattice_sites(shapes.shape[:2], interval=8, jitter=0.4, seed=2)
     state = fresh_state(shapes, xy, rule)
     before = state.energy
-    state, record = opt.local_step(state, 6, 0.0, 0, Reporter(None))
+    state, record = local(state, 6, 0.0, 0, Reporter(None))
     labels, energy = recomputed(state)
     assert record["moves"] > 0
     np.testing.assert_array_equal(state.labels, labels)
@@ -38,18 +58,20 @@ def test_local_step_prediction_equals_recomputed_energy(shapes, rule):
     assert energy <= before
 
 
+@LOCAL
 @pytest.mark.parametrize("rule", ["mean", "paper"])
-def test_local_step_never_increases_energy(shapes, rule):
+def test_local_step_never_increases_energy(shapes, rule, local):
     xy = hex_lattice_sites(shapes.shape[:2], interval=7, jitter=0.5, seed=5)
     state = fresh_state(shapes, xy, rule)
     energies = [recomputed(state)[1]]
     for _ in range(4):
-        state, _ = opt.local_step(state, 1, 0.0, 0, Reporter(None))
+        state, _ = local(state, 1, 0.0, 0, Reporter(None))
         energies.append(recomputed(state)[1])
     assert all(b <= a + 1e-9 for a, b in zip(energies, energies[1:], strict=False))
     assert energies[-1] < energies[0]
 
 
+@LOCAL
 @settings(max_examples=25, deadline=None)
 @given(
     seed=st.integers(0, 10_000),
@@ -59,14 +81,14 @@ def test_local_step_never_increases_energy(shapes, rule):
     rule=st.sampled_from(["mean", "paper"]),
     with_alpha=st.booleans(),
 )
-def test_exactness_on_random_images_and_sites(seed, h, w, n, rule, with_alpha):
+def test_exactness_on_random_images_and_sites(local, seed, h, w, n, rule, with_alpha):
     rng = np.random.default_rng(seed)
     img = rng.random((h, w, 3)).astype(np.float32)
     alpha = rng.random((h, w)).astype(np.float32) if with_alpha else None
     flat = rng.choice(h * w, size=min(n, h * w), replace=False)
     xy = np.stack([flat % w, flat // w], axis=1)
     state = fresh_state(img, xy, rule, alpha)
-    state, record = opt.local_step(state, 3, 0.0, seed, Reporter(None))
+    state, record = local(state, 3, 0.0, seed, Reporter(None))
     labels, energy = recomputed(state)
     np.testing.assert_array_equal(state.labels, labels)
     assert record["predicted_energy"] == pytest.approx(energy, rel=1e-7, abs=1e-7)

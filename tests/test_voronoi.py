@@ -1,8 +1,14 @@
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vitrail._voronoi import CpuBackend, brute_force_labels
+
+
+@pytest.fixture(autouse=True)
+def _both_paths(engine_path):
+    """Every test here runs on the compiled and on the numpy inner loops."""
 
 
 @st.composite

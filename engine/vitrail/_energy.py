@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _kernels
+
 __all__ = ["Reference", "CellStats"]
 
 
@@ -58,6 +60,11 @@ class CellStats:
     @classmethod
     def from_labels(cls, ref: Reference, labels: np.ndarray, n: int) -> CellStats:
         lab = labels.reshape(-1)
+        if _kernels.AVAILABLE:  # one pass over the pixels, the same sums as bincount's
+            W, Q = np.empty(n), np.empty(n)
+            S = np.empty((n, ref.channels))
+            _kernels.cell_sums(np.ascontiguousarray(lab), ref.w, ref.wc, ref.q, n, W, S, Q)
+            return cls(W, S, Q)
         W = np.bincount(lab, weights=ref.w, minlength=n)
         S = np.stack(
             [np.bincount(lab, weights=ref.wc[c], minlength=n) for c in range(ref.channels)],

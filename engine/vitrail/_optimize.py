@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage, sparse
 
+from . import _kernels
 from ._energy import CellStats, Reference, cell_energy, mean_colors
 from ._lattice import hex_lattice_sites
 from ._pattern import Pattern
@@ -95,6 +96,13 @@ def _estimate_moves(state: State) -> np.ndarray:
     ref, labels, xy = state.ref, state.labels, state.xy
     h, w = labels.shape
     n = len(xy)
+    if _kernels.AVAILABLE:
+        into_src, into_own = np.zeros((n, 8)), np.zeros((n, 8))
+        _kernels.estimate_moves(
+            labels.reshape(-1), w, ref.color, ref.w, state.colors.astype(np.float32),
+            into_src, into_own,
+        )  # fmt: skip
+        return _outside_moves_barred(into_src + into_own, xy, w, h)
     # Only boundary pixels have a differently labelled pixel in their 3x3 window.  An
     # estimate needs no float64: float32 halves the memory traffic of this scan.
     pix = np.flatnonzero(_boundary(labels))
@@ -114,6 +122,11 @@ def _estimate_moves(state: State) -> np.ndarray:
         # p goes from its own cell to src's: the same change whichever of the two moves.
         delta = wt[m] * ((R[m] - c[s_]) ** 2).sum(axis=1) - e_own[m]
         dE[:, j] = np.bincount(s_, delta, n) + np.bincount(o_, delta, n)
+    return _outside_moves_barred(dE, xy, w, h)
+
+
+def _outside_moves_barred(dE: np.ndarray, xy: np.ndarray, w: int, h: int) -> np.ndarray:
+    """dE with moves that leave the image set to infinity."""
     tx = xy[:, 0:1] + MOVES[None, :, 0]
     ty = xy[:, 1:2] + MOVES[None, :, 1]
     dE[(tx < 0) | (tx >= w) | (ty < 0) | (ty >= h)] = np.inf
@@ -533,8 +546,78 @@ def local_step(
     """Move sites one at a time with the exact change of E_color (section 4.3).
 
     Returns the state and a record: sweeps run, moves made, site evaluations, and the
-    energy the step predicted (which equals E_color recomputed from scratch).
+    energy the step predicted (which equals E_color recomputed from scratch).  Compiled
+    (:mod:`vitrail._kernels`) where numba is installed, else in numpy, by groups.
     """
+    if _kernels.AVAILABLE:
+        return _local_compiled(state, sweeps, tolerance, seed, report)
+    return _local_numpy(state, sweeps, tolerance, seed, report)
+
+
+def _cell_boxes(labels: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """(N, 4) int64 y0, y1, x0, x1 of each cell's bounding box (the site's pixel if empty)."""
+    n = len(xy)
+    out = np.zeros((n, 4), np.int64)
+    for i, sl in enumerate(ndimage.find_objects(labels + 1, max_label=n)):
+        if sl is None:  # cannot happen for unique sites; keep the site pixel
+            x, y = xy[i]
+            out[i] = (y, y + 1, x, x + 1)
+        else:
+            out[i] = (sl[0].start, sl[0].stop, sl[1].start, sl[1].stop)
+    return out
+
+
+def _local_compiled(
+    state: State, sweeps: int, tolerance: float, seed: int, report: Reporter
+) -> tuple[State, dict]:
+    """The local step with :func:`vitrail._kernels.local_sweep`: one call a sweep.
+
+    Each sweep takes the sites whose cells changed in the last one (all, at first) in a
+    seeded random order, and moves each before the next is evaluated.
+    """
+    h, w = state.labels.shape
+    xy = state.xy
+    n = len(xy)
+    labels = state.labels.reshape(-1)  # a view: the sweep relabels in place
+    occ = np.full(h * w, -1, np.int32)
+    occ[xy[:, 1] * w + xy[:, 0]] = np.arange(n, dtype=np.int32)
+    box = _cell_boxes(state.labels, xy)
+    grid = _kernels.Grid(xy, (h, w), np.sqrt(h * w / max(n, 1)))
+    ref, st = state.ref, state.stats
+    energy = state.energy
+    active = np.ones(n, bool)
+    rng = np.random.default_rng(seed)
+    moves = evaluations = regrown = done = 0
+    for sweep in range(sweeps):
+        report("local step", sweep / max(sweeps, 1))
+        start = energy
+        order = rng.permutation(np.flatnonzero(active))
+        touched = np.zeros(n, bool)
+        energy, m, e, g = _kernels.local_sweep(
+            order, labels, w, xy, occ, box, grid.head, grid.nxt, grid.size, grid.gw,
+            grid.gh, ref.color, ref.w, ref.wc, ref.q, st.W, st.S, st.Q, state.colors,
+            state.cell_e, state.rule == "paper", energy, touched,
+        )  # fmt: skip
+        moves, evaluations, regrown = moves + m, evaluations + e, regrown + g
+        done = sweep + 1
+        active = touched
+        if not active.any() or start <= 0 or (start - energy) / start < tolerance:
+            break
+    report("local step", 1.0)
+    return state, {
+        "sweeps": done,
+        "moves": moves,
+        "evaluations": evaluations,
+        "retried_stale": 0,
+        "retried_grown": regrown,
+        "predicted_energy": energy,
+    }
+
+
+def _local_numpy(
+    state: State, sweeps: int, tolerance: float, seed: int, report: Reporter
+) -> tuple[State, dict]:
+    """The local step in numpy: independent groups of sites evaluated together."""
     step = _LocalStep(state)
     active = np.ones(step.n, bool)
     rng = np.random.default_rng(seed)

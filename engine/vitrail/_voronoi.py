@@ -14,6 +14,8 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import Delaunay, cKDTree
 
+from . import _kernels
+
 __all__ = ["VoronoiBackend", "CpuBackend", "tie_key", "KEY_SHIFT"]
 
 # Distances and indices are combined into one int64 key, d^2 * 2^KEY_SHIFT + index,
@@ -48,6 +50,8 @@ class CpuBackend:
     def labels(self, xy: np.ndarray, shape: tuple[int, int], exact_ties: bool = True) -> np.ndarray:
         h, w = shape
         xy = np.asarray(xy, np.int64)
+        if _kernels.AVAILABLE and len(xy):
+            return compiled_labels(xy, (h, w))
         # Site pixel -> lowest index sitting on it (reverse order, so the lowest writes last).
         owner = np.full((h, w), -1, np.int32)
         owner[xy[::-1, 1], xy[::-1, 0]] = np.arange(len(xy) - 1, -1, -1, dtype=np.int32)
@@ -59,6 +63,17 @@ class CpuBackend:
         labels = owner[nearest[0], nearest[1]]
         del nearest
         return apply_tie_rule(labels, xy) if exact_ties else labels
+
+
+def compiled_labels(xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Exact labels with the tie rule by :func:`vitrail._kernels.nearest_labels`."""
+    h, w = shape
+    xy = np.ascontiguousarray(xy, np.int64)
+    # Buckets of about half the site spacing: a handful of candidates per pixel.
+    grid = _kernels.Grid(xy, (h, w), 0.5 * np.sqrt(h * w / len(xy)))
+    out = np.empty(h * w, np.int32)
+    _kernels.nearest_labels(xy, h, w, grid.head, grid.nxt, grid.size, grid.gw, grid.gh, out)
+    return out.reshape(h, w)
 
 
 def _boundary(labels: np.ndarray) -> np.ndarray:

@@ -1,0 +1,151 @@
+"""The compiled inner loops (numba): the same results as the numpy code and as their source."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import vitrail
+from vitrail import _kernels
+from vitrail import _optimize as opt
+from vitrail._energy import CellStats, Reference
+from vitrail._lattice import hex_lattice_sites
+from vitrail._progress import Reporter
+from vitrail._voronoi import brute_force_labels, compiled_labels
+
+needs_numba = pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
+
+
+def _random_case(seed, h, w, n, channels=3, alpha=False):
+    rng = np.random.default_rng(seed)
+    img = rng.random((h, w, channels)).astype(np.float32)
+    a = rng.random((h, w)).astype(np.float32) if alpha else None
+    flat = rng.choice(h * w, size=min(n, h * w), replace=False)
+    xy = np.stack([flat % w, flat // w], axis=1).astype(np.int64)
+    return Reference.from_image(img, a), xy
+
+
+@needs_numba
+@settings(max_examples=60, deadline=None)
+@given(
+    h=st.integers(1, 50),
+    w=st.integers(1, 50),
+    n=st.integers(1, 60),
+    step=st.sampled_from([1, 2, 3, 5]),
+    seed=st.integers(0, 10_000),
+)
+def test_grid_labels_equal_brute_force(h, w, n, step, seed):
+    # Lattices (step > 1) are full of ties; duplicates go to the lowest index too.
+    rng = np.random.default_rng(seed)
+    xy = np.stack(
+        [rng.integers(0, (w - 1) // step + 1, n) * step, rng.integers(0, (h - 1) // step + 1, n)
+         * step],
+        axis=1,
+    )  # fmt: skip
+    np.testing.assert_array_equal(compiled_labels(xy, (h, w)), brute_force_labels(xy, (h, w)))
+
+
+@needs_numba
+@pytest.mark.parametrize("rule", ["mean", "paper"])
+@pytest.mark.parametrize("channels, alpha", [(3, False), (1, True)])
+def test_estimate_and_sums_equal_numpy_bit_for_bit(monkeypatch, rule, channels, alpha):
+    ref, xy = _random_case(3, 41, 57, 60, channels, alpha)
+    labels = compiled_labels(xy, ref.shape)
+    state = opt.State(ref, xy, labels, rule)
+    fast = opt._estimate_moves(state), CellStats.from_labels(ref, labels, len(xy))
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    slow = opt._estimate_moves(state), CellStats.from_labels(ref, labels, len(xy))
+    np.testing.assert_array_equal(fast[0], slow[0])
+    for name in ("W", "S", "Q"):
+        np.testing.assert_array_equal(getattr(fast[1], name), getattr(slow[1], name))
+
+
+def _sweep_inputs(rule):
+    ref, _ = _random_case(7, 36, 44, 1)
+    xy = hex_lattice_sites(ref.shape, interval=6, jitter=0.5, seed=1)
+    state = opt.State(ref, xy, compiled_labels(xy, ref.shape), rule)
+    h, w = ref.shape
+    occ = np.full(h * w, -1, np.int32)
+    occ[xy[:, 1] * w + xy[:, 0]] = np.arange(len(xy), dtype=np.int32)
+    grid = _kernels.Grid(xy, ref.shape, 6.0)
+    box = opt._cell_boxes(state.labels, xy)
+    order = np.random.default_rng(0).permutation(len(xy))
+    return state, [
+        order, state.labels.reshape(-1), w, state.xy, occ, box, grid.head, grid.nxt,
+        grid.size, grid.gw, grid.gh, ref.color, ref.w, ref.wc, ref.q, state.stats.W,
+        state.stats.S, state.stats.Q, state.colors, state.cell_e, rule == "paper",
+        state.energy, np.zeros(len(xy), bool),
+    ]  # fmt: skip
+
+
+@needs_numba
+@pytest.mark.parametrize("rule", ["mean", "paper"])
+def test_compiled_sweep_equals_its_python_source(rule):
+    # The compiled sweep and the very same code run by Python: numba's integer and float
+    # semantics change nothing.
+    _, compiled = _sweep_inputs(rule)
+    _, python = _sweep_inputs(rule)
+    out_c = _kernels.local_sweep(*compiled)
+    out_p = _kernels.local_sweep.py_func(*python)
+    assert out_c[1] > 0 and out_c == pytest.approx(out_p, rel=0, abs=0)
+    for a, b in zip(compiled, python, strict=True):
+        if isinstance(a, np.ndarray):
+            np.testing.assert_array_equal(a, b)
+
+
+@needs_numba
+def test_one_compiled_sweep_is_exact():
+    # One sweep visits every site once; its predicted energy equals the energy recomputed
+    # from scratch, and its labels are the exact labels of the moved sites.
+    state, args = _sweep_inputs("mean")
+    energy, moves, evaluations, _ = _kernels.local_sweep(*args)
+    assert evaluations == len(state.xy) and moves > 0
+    np.testing.assert_array_equal(state.labels, brute_force_labels(state.xy, state.labels.shape))
+    state.refresh()
+    assert energy == pytest.approx(state.energy, rel=1e-9)
+
+
+def test_switching_numba_off_runs_the_numpy_code(tmp_path):
+    code = (
+        "import numpy as np, vitrail\n"
+        "from vitrail import _kernels\n"
+        "assert not _kernels.AVAILABLE\n"
+        "img = np.random.default_rng(0).random((40, 50, 3)).astype(np.float32)\n"
+        "p = vitrail.optimize(img, cell_size=8)\n"
+        "assert p.history['local'] <= p.history['global'] <= p.history['initial']\n"
+        "print('ok')\n"
+    )
+    env = dict(os.environ, VITRAIL_NUMBA="0")
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
+
+
+@needs_numba
+def test_both_paths_reach_similar_energies(shapes):
+    # Site by site (compiled) and by groups (numpy) are different orders of the same
+    # exact step: different local optima, of about the same quality.
+    fast = vitrail.optimize(shapes, cell_size=8).energy
+    _kernels.AVAILABLE = False
+    try:
+        slow = vitrail.optimize(shapes, cell_size=8).energy
+    finally:
+        _kernels.AVAILABLE = True
+    assert fast == pytest.approx(slow, rel=0.25)
+
+
+def test_reporter_still_sees_every_sweep():
+    seen = []
+    img = np.random.default_rng(1).random((30, 30, 3)).astype(np.float32)
+    ref = Reference.from_image(img, None)
+    xy = hex_lattice_sites(ref.shape, interval=6, jitter=0.3, seed=0)
+    state = opt.State(ref, xy, compiled_labels(xy, ref.shape) if _kernels.AVAILABLE else
+                      brute_force_labels(xy, ref.shape), "mean")  # fmt: skip
+    opt.local_step(state, 5, 0.0, 0, Reporter(lambda stage, f: seen.append((stage, f))))
+    assert seen[0] == ("local step", 0.0) and seen[-1] == ("local step", 1.0)
