@@ -2,6 +2,8 @@
 
     .venv/bin/python bench/bench_engine.py            # every case, 12 Mpx included
     .venv/bin/python bench/bench_engine.py --quick    # without the 12 Mpx case
+    .venv/bin/python bench/bench_engine.py --numpy --quick --output bench/out/engine-numpy.md
+                                                      # the numpy inner loops (no numba)
 
 Each case runs in its own process so that its peak memory (max RSS) is its own.  PSNR is
 that of the flat Voronoi image against the input, over all colour channels.  The table is
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -62,6 +65,12 @@ def run_case(name: str, width: int, height: int, cells: int, rule: str) -> dict:
     )
     color, alpha, _ = to_working(img)
     params = Params(cells=cells, color_rule=rule)
+    # The first use of the compiled loops in a process loads them from numba's cache (or
+    # compiles them, once per install): timed apart from the case.
+    t0 = time.perf_counter()
+    tiny = np.random.default_rng(0).random((24, 24, 3)).astype(np.float32)
+    generate(tiny, None, Params(cell_size=6), CpuBackend(), Reporter(None))
+    warm = time.perf_counter() - t0
     t0 = time.perf_counter()
     pattern = generate(color, alpha, params, CpuBackend(), Reporter(None))
     total = time.perf_counter() - t0
@@ -83,10 +92,22 @@ def run_case(name: str, width: int, height: int, cells: int, rule: str) -> dict:
         "t_global": h["time_global"],
         "t_local": h["time_local"],
         "t_total": total,
+        "t_warm": warm,
+        "loops": _loops(),
         "global_iterations": h["global_iterations"],
         "local_sweeps": h["local_sweeps"],
         "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
+
+
+def _loops() -> str:
+    from vitrail import _kernels
+
+    if not _kernels.AVAILABLE:
+        return "numpy"
+    import numba
+
+    return f"compiled (numba {numba.__version__})"
 
 
 def table(rows: list[dict]) -> str:
@@ -108,7 +129,11 @@ def table(rows: list[dict]) -> str:
 def summary(rows: list[dict]) -> str:
     photo_rows = [r for r in rows if r["image"] != "shapes"]
     paper = [r for r in photo_rows if r["rule"] == "paper"]
-    lines = []
+    lines = [
+        f"- inner loops: {rows[0]['loops']}; loading them in a fresh process took "
+        f"{min(r['t_warm'] for r in rows):.2f}-{max(r['t_warm'] for r in rows):.2f} s "
+        "(not in the times above)"
+    ]
     if paper:
         local_gain = np.mean([r["psnr_local"] - r["psnr_global"] for r in paper])
         total_gain = np.mean([r["psnr_local"] - r["psnr_initial"] for r in paper])
@@ -141,6 +166,8 @@ def summary(rows: list[dict]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="skip the 12-megapixel case")
+    ap.add_argument("--numpy", action="store_true", help="without numba: the numpy inner loops")
+    ap.add_argument("--output", default=str(HERE / "out" / "engine.md"))
     ap.add_argument("--case", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.case:  # child process: one case, JSON on stdout
@@ -157,6 +184,7 @@ def main() -> None:
                 check=True,
                 capture_output=True,
                 text=True,
+                env=dict(os.environ, VITRAIL_NUMBA="0") if args.numpy else None,
             ).stdout
             rows.append(json.loads(out.strip().splitlines()[-1]))
             r = rows[-1]
@@ -166,8 +194,9 @@ def main() -> None:
             )
     text = table(rows) + "\n" + summary(rows)
     print(text)
-    (HERE / "out").mkdir(exist_ok=True)
-    (HERE / "out" / "engine.md").write_text(text)
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
 
 
 if __name__ == "__main__":

@@ -8,12 +8,14 @@ moves with its site without changing shape; then all sites move at once in their
 direction.  Repeated until E_color falls by less than ``global_tolerance``.
 
 *Local step* (4.3): one site at a time, the *exact* change of E_color of each of its 8
-moves.  A one-pixel move shifts each bisector by at most ~0.71 px, so only pixels within
-two pixels of the cell's boundary can change owner; for them the nearest other site is
-found among the labels of their 5x5 window.  Per-cell sums make each cell's error O(1).
-Sites whose neighbourhoods do not overlap are evaluated together (a colouring of the
-Delaunay graph's square gives the groups, and each group is checked for overlap before its
-moves are applied), which gives exactly the result of moving them one after the other.
+moves.  A one-pixel move shifts each bisector by at most ~0.71 px, so only pixels near the
+cell's boundary can change owner.  Per-cell sums make each cell's error O(1).  Compiled
+(:mod:`vitrail._kernels`, with numba) the sites are taken one by one in a seeded order,
+as in the paper.  In numpy, sites whose neighbourhoods do not overlap are evaluated
+together (a colouring of the Delaunay graph's square gives the groups, and each group is
+checked for overlap before its moves are applied), which gives exactly the result of
+moving them one after the other in the groups' order; for the pixels of a cell the
+nearest other site is found among the labels of their 5x5 window.
 """
 
 from __future__ import annotations
