@@ -4,12 +4,13 @@ import numpy as np
 import pytest
 from synthetic import flat_shapes
 
-from vitrail import _kernels
-
 
 @pytest.fixture(params=["compiled", "numpy"])
 def engine_path(request, monkeypatch):
     """Run a test on the compiled (numba) inner loops and again on the numpy ones."""
+    # Imported here: the GIMP and Blender suites share this file and have no vitrail.
+    from vitrail import _kernels
+
     if request.param == "compiled" and not _kernels.AVAILABLE:
         pytest.skip("numba is not installed")
     monkeypatch.setattr(_kernels, "AVAILABLE", request.param == "compiled")

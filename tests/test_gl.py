@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import vitrail
+from vitrail import _kernels
 from vitrail._energy import Reference
 from vitrail._lattice import hex_lattice_sites
 from vitrail._optimize import State, global_step
@@ -132,27 +133,27 @@ def test_both_backends_solve_the_quadrants(quadrants):
         assert pattern.energy == pytest.approx(0.0, abs=1e-9), backend
 
 
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
 @pytest.mark.parametrize("rule", ["mean", "paper"])
-def test_final_energy_close_to_the_cpu(dev, rule):
-    # The local step's groups retry stale sites at other times than the CPU's (see
-    # gl/_local.py), so the sites part ways and each run ends in another local optimum;
-    # one seed's E_color spreads by a few percent at 64x64 (on the CPU alone too), the
-    # mean over seeds stays within 3 %.
+def test_same_seed_same_sites_as_the_cpu(dev, rule):
+    # The same labels (exact ties on both), the same global moves, and local steps that
+    # take the sites one by one in the same order: the same sites, seed by seed.
     from importlib import resources
 
     from PIL import Image
 
     with resources.as_file(resources.files("vitrail") / "data" / "chelsea.png") as path:
-        img = np.asarray(Image.open(path).convert("RGB").resize((64, 64), Image.LANCZOS))
-    ratios = []
-    for seed in range(4):
-        e = {
-            b: vitrail.optimize(img, cell_size=8, color_rule=rule, backend=b, seed=seed).energy
-            for b in ("cpu", "gl")
-        }
-        ratios.append(e["gl"] / e["cpu"])
-    assert np.all(np.abs(np.array(ratios) - 1) < 0.1), ratios
-    assert abs(np.mean(ratios) - 1) < 0.03, ratios
+        photo = Image.open(path).convert("RGB")
+    for size, seeds in ((64, range(4)), (96, range(1))):
+        img = np.asarray(photo.resize((size, size), Image.LANCZOS))
+        for seed in seeds:
+            a, b = (
+                vitrail.optimize(img, cell_size=8, color_rule=rule, backend=k, seed=seed)
+                for k in ("cpu", "gl")
+            )
+            np.testing.assert_array_equal(a.xy, b.xy, err_msg=f"{size} px, seed {seed}")
+            assert b.energy == pytest.approx(a.energy, rel=1e-9)
+            assert a.history["local_moves"] > 0
 
 
 # --- choosing ----------------------------------------------------------------------------

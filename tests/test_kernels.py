@@ -149,3 +149,15 @@ def test_reporter_still_sees_every_sweep():
                       brute_force_labels(xy, ref.shape), "mean")  # fmt: skip
     opt.local_step(state, 5, 0.0, 0, Reporter(lambda stage, f: seen.append((stage, f))))
     assert seen[0] == ("local step", 0.0) and seen[-1] == ("local step", 1.0)
+
+
+@needs_numba
+def test_groups_are_the_same_on_both_paths(monkeypatch):
+    xy = hex_lattice_sites((120, 150), interval=7, jitter=0.5, seed=4)
+    active = np.random.default_rng(1).random(len(xy)) < 0.7
+    fast = opt._batches(xy, active, np.random.default_rng(9))
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    slow = opt._batches(xy, active, np.random.default_rng(9))
+    assert len(fast) == len(slow) > 1
+    for a, b in zip(fast, slow, strict=True):
+        np.testing.assert_array_equal(a, b)

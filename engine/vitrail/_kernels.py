@@ -51,7 +51,15 @@ except ImportError:  # numba missing or switched off: the numpy code runs instea
 
     AVAILABLE = False
 
-__all__ = ["AVAILABLE", "Grid", "local_sweep", "nearest_labels", "cell_sums", "estimate_moves"]
+__all__ = [
+    "AVAILABLE",
+    "Grid",
+    "local_sweep",
+    "greedy_colouring",
+    "nearest_labels",
+    "cell_sums",
+    "estimate_moves",
+]
 
 # The 8 moves, as in vitrail._optimize.MOVES (counter-clockwise from +x).
 _DX = np.array([1, 1, 0, -1, -1, -1, 0, 1], np.int64)
@@ -614,3 +622,20 @@ def estimate_moves(labels, width, color, wt, colors32, into_src, into_own):
             delta = wt[p] * e_src - e_own
             into_src[src, j] += np.float64(delta)
             into_own[own, j] += np.float64(delta)
+
+
+@_jit
+def greedy_colouring(order, ptr, nbrs, color):
+    """Colour the graph (CSR ``ptr``, ``nbrs``) visiting ``order``: each vertex gets the
+    smallest colour none of its already coloured neighbours has (``color`` -1 = none)."""
+    used = np.zeros(ptr.shape[0] + 1, np.int64)  # used[c] == stamp: c is taken
+    for stamp in range(1, order.shape[0] + 1):
+        v = order[stamp - 1]
+        for k in range(ptr[v], ptr[v + 1]):
+            c = color[nbrs[k]]
+            if c >= 0:
+                used[c] = stamp
+        c = 0
+        while used[c] == stamp:
+            c += 1
+        color[v] = c

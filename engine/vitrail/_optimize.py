@@ -4,17 +4,18 @@ Sites live at pixel centres and move one pixel (8-neighbourhood) per iteration.
 
 *Global step* (4.2): from one scan of the boundary pixels with a 3x3 window, the
 approximate change of E_color for every site and each of its 8 moves, assuming the cell
-moves with its site without changing shape; then all sites move at once in their best
-direction.  Repeated until E_color falls by less than ``global_tolerance``.
+moves with its site without changing its shape or colour; then all sites move at once in
+their best direction. Repeated until E_color falls by less than ``global_tolerance``.
 
 *Local step* (4.3): one site at a time, the *exact* change of E_color of each of its 8
-moves.  A one-pixel move shifts each bisector by at most ~0.71 px, so only pixels near the
-cell's boundary can change owner.  Per-cell sums make each cell's error O(1).  Compiled
-(:mod:`vitrail._kernels`, with numba) the sites are taken one by one in a seeded order,
-as in the paper.  In numpy, sites whose neighbourhoods do not overlap are evaluated
-together (a colouring of the Delaunay graph's square gives the groups, and each group is
-checked for overlap before its moves are applied), which gives exactly the result of
-moving them one after the other in the groups' order; for the pixels of a cell the
+moves. A one-pixel move shifts each bisector by at most ~0.71 px, so only pixels near the
+cell's boundary can change owner. Per-cell sums make each cell's error O(1). Compiled
+(:mod:`vitrail._kernels`, with numba) the sites are taken one by one, as in the paper, in
+a seeded order (that of the groups below, which the GL backend follows too). In numpy,
+sites whose neighbourhoods do not overlap are evaluated together (a colouring of the
+Delaunay graph's square gives the groups, and each group is checked for overlap before
+its moves are applied), which gives exactly the result of moving them one after the
+other, a stale site being taken again in the next group; for the pixels of a cell the
 nearest other site is found among the labels of their 5x5 window.
 """
 
@@ -208,16 +209,19 @@ def _batches(xy: np.ndarray, active: np.ndarray, rng: np.random.Generator) -> li
     m = len(idx)
     order = rng.permutation(m)
     color = np.full(m, -1, np.int64)
-    ptr, nbrs = a2.indptr, a2.indices
-    for v in order.tolist():
-        used = color[nbrs[ptr[v] : ptr[v + 1]]]
-        used = used[used >= 0]
-        if len(used) == 0:
-            color[v] = 0
-            continue
-        free = np.ones(len(used) + 1, bool)
-        free[used[used <= len(used)]] = False
-        color[v] = int(np.argmax(free))
+    ptr, nbrs = a2.indptr.astype(np.int64), a2.indices.astype(np.int64)
+    if _kernels.AVAILABLE:
+        _kernels.greedy_colouring(order, ptr, nbrs, color)
+    else:
+        for v in order.tolist():
+            used = color[nbrs[ptr[v] : ptr[v + 1]]]
+            used = used[used >= 0]
+            if len(used) == 0:
+                color[v] = 0
+                continue
+            free = np.ones(len(used) + 1, bool)
+            free[used[used <= len(used)]] = False
+            color[v] = int(np.argmax(free))
     rank = np.empty(m, np.int64)
     rank[order] = np.arange(m)
     groups = []
@@ -574,8 +578,9 @@ def _local_compiled(
 ) -> tuple[State, dict]:
     """The local step with :func:`vitrail._kernels.local_sweep`: one call a sweep.
 
-    Each sweep takes the sites whose cells changed in the last one (all, at first) in a
-    seeded random order, and moves each before the next is evaluated.
+    Each sweep takes the sites whose cells changed in the last one (all, at first) and
+    moves each before the next is evaluated, in the order of the groups of
+    :func:`_batches` (seeded): the GL backend's local step takes them in that order too.
     """
     h, w = state.labels.shape
     xy = state.xy
@@ -593,7 +598,8 @@ def _local_compiled(
     for sweep in range(sweeps):
         report("local step", sweep / max(sweeps, 1))
         start = energy
-        order = rng.permutation(np.flatnonzero(active))
+        groups = _batches(xy, active, rng)
+        order = np.concatenate(groups) if groups else np.zeros(0, np.int64)
         touched = np.zeros(n, bool)
         energy, m, e, g = _kernels.local_sweep(
             order, labels, w, xy, occ, box, grid.head, grid.nxt, grid.size, grid.gw,

@@ -18,7 +18,7 @@ _UNMARKED = np.int32(np.iinfo(np.int32).max).tobytes()
 
 
 class _Groups:
-    """The buffers of one group's three passes (``shaders/local_step.glsl``)."""
+    """The buffers of one group's four passes (``shaders/local_step.glsl``)."""
 
     def __init__(self, gpu: Session, res: Resources) -> None:
         n = gpu.n
@@ -30,7 +30,7 @@ class _Groups:
         self.first_mod.clear(chunk=_UNMARKED)
         self.active = res.buffer(reserve=4 * n)
         self.moved = res.buffer(reserve=8 * n)
-        self.passes = [gpu.program("local_step", PASS=k) for k in range(3)]
+        self.passes = [gpu.program("local_step", PASS=k) for k in range(4)]
         h, w = gpu.shape
         self.occupied = res.texture((w, h), 1, dtype="i4")
 
@@ -46,7 +46,11 @@ class _Groups:
             buf.bind_to_storage_buffer(k)
 
     def run(self, sites: np.ndarray, radius: int, threshold: float):
-        """The three passes over ``sites``; returns (best move, status, gain) per site."""
+        """The four passes over ``sites``; returns (best move, status, gain, limit).
+
+        The sites before slot ``limit`` (the first stale one, or all) were committed where
+        they gain; the others are to be evaluated again.
+        """
         ctx = self.gpu.ctx
         nb = len(sites)
         self.group.write(sites.astype(np.int32).tobytes())
@@ -59,22 +63,31 @@ class _Groups:
                 prog["threshold"].value = threshold
                 prog.run((nb + 7) // 8)
             else:
+                if k == 3:
+                    status = np.frombuffer(self.outcome.read(size=8 * nb), np.int32)[1::2]
+                    stale = np.flatnonzero(status == _STALE)
+                    limit = int(stale[0]) if len(stale) else nb
+                    prog["limit"].value = limit
                 prog.run((nb + 63) // 64)
             ctx.memory_barrier()
         out = np.frombuffer(self.outcome.read(size=8 * nb), np.int32).reshape(nb, 2)
         gain = np.frombuffer(self.gain.read(size=8 * nb), np.float64)
         self.first_mod.clear(chunk=_UNMARKED)
-        return out[:, 0], out[:, 1], gain
+        return out[:, 0], out[:, 1], gain, limit
 
 
 def local_step(backend, state, sweeps: int, tolerance: float, seed: int, report: Reporter):
     """:func:`vitrail._optimize.local_step` with the evaluation and the moves on the GPU.
 
-    The groups are the CPU's (:func:`vitrail._optimize._batches`, same seed, same order),
-    each evaluated in three passes; after a group's moves the labels and the second-
-    nearest labels are redrawn by cones.  Per group the CPU reads back 16 bytes a site
-    and sends the next group's indices.  ``state`` is updated in place and returned with
-    the same record as the CPU version.
+    The groups are the CPU's (:func:`vitrail._optimize._batches`, same seed, same
+    order), each evaluated in four passes; after a group's moves the labels and the
+    second- nearest labels are redrawn by cones. Where a site is stale (an earlier site
+    of its group changed a cell it read), the group's moves stop there and the rest of
+    the group is evaluated again first, so the sites move as if taken one by one in the
+    groups' order: the order of the CPU's compiled local step, which then ends with the
+    same sites. Per group the CPU reads back 16 bytes a site and sends the next group's
+    indices. ``state`` is updated in place and returned with the same record as the CPU
+    version.
     """
     ref, rule = state.ref, state.rule
     h, w = state.labels.shape
@@ -106,7 +119,7 @@ def local_step(backend, state, sweeps: int, tolerance: float, seed: int, report:
             pending = _optimize._batches(xy, active, rng)
             while pending:
                 sites = pending.pop(0)
-                best, status, gain = groups.run(
+                best, status, gain, limit = groups.run(
                     sites, math.ceil(gpu.reach) + 3, -1e-12 * max(energy, 1e-12)
                 )
                 evaluations += len(sites)
@@ -121,9 +134,12 @@ def local_step(backend, state, sweeps: int, tolerance: float, seed: int, report:
                     cones.draw_labels(math.ceil(gpu.reach) + 2)
                     gpu.reach, _ = cones.reach()
                     cones.draw_second(math.ceil(gpu.reach) + 2)
-                retry = sites[status == _STALE]
-                conflicts += len(retry)
-                _optimize.requeue(pending, retry)
+                # The rest of the group, from its first stale site on, goes again before
+                # the next group: the sites keep their order, so the result is that of
+                # taking them one by one.
+                if limit < len(sites):
+                    conflicts += 1
+                    pending.insert(0, sites[limit:])
             done = sweep + 1
             active = np.frombuffer(groups.active.read(), np.int32) != 0
             if not active.any() or start <= 0 or (start - energy) / start < tolerance:

@@ -10,14 +10,17 @@
 // wins against its owner.  Keys are (squared distance, index) in integers, the engine's
 // tie rule, so the new cells are exact, and the sums are kept in doubles.
 //
-// Three passes over a group (PASS 0, 1, 2), in the order of the CPU's overlap check:
+// Four passes over a group (PASS 0 to 3):
 //   0 evaluate: one invocation per (site, move); the best move and its gain per site.
 //   1 mark: each site that would move writes, with atomicMin, its group slot into every
 //     cell it would change (its own and those it trades pixels with).
-//   2 apply: a site whose window holds a cell marked by an earlier slot is stale (its
-//     evaluation read a cell that an earlier move changes) and is retried later; the
-//     others that gain commit their move: sums, energies, colour, position, occupancy.
-// Exactly what moving the sites one after the other, in slot order, gives.
+//   2 check: a site whose window holds a cell marked by an earlier slot is stale (its
+//     evaluation read a cell that an earlier move changes).
+//   3 apply: the sites before the first stale slot (``limit``, found by the CPU) that gain
+//     commit their move: sums, energies, colour, position, occupancy.  The rest of the
+//     group is evaluated again, from the new state, before any later group.
+// Exactly what moving the sites one after the other, in slot order, gives: the CPU's
+// compiled local step, which takes the same sites in the same order.
 #include "common"
 
 layout(binding = 2) uniform isampler2D second;              // nearest other site's id
@@ -32,6 +35,7 @@ layout(std430, binding = 11) buffer Moved { ivec2 moved_sites[]; };
 uniform int count;       // sites in the group
 uniform int radius;      // window: reach + 3 holds every pixel a move can trade
 uniform double threshold;
+uniform int limit;       // pass 3: slots from here on are evaluated again
 
 const int NONE = 0, TAKE = 1, STALE = 2, APPLIED = 3;
 const int MAX_PARTNERS = 32;
@@ -166,7 +170,7 @@ void main() {
 }
 #endif
 
-#if PASS == 2
+#if PASS >= 2
 layout(local_size_x = 64) in;
 
 // Whether a cell this site's evaluation depends on was changed by an earlier slot's move.
@@ -205,15 +209,17 @@ void commit(int s, int o, double w, dvec3 sum, double q, dvec3 paper_color) {
     next_active[o] = 1;
 }
 
+#if PASS == 2
 void main() {
     int slot = int(gl_GlobalInvocationID.x);
-    if (slot >= count) return;
+    if (slot < count && stale(group[slot], slot)) outcome[slot].y = STALE;
+}
+#else
+void main() {
+    int slot = int(gl_GlobalInvocationID.x);
+    if (slot >= limit || slot >= count) return;
     int s = group[slot];
     ivec2 best = outcome[slot];
-    if (stale(s, slot)) {
-        outcome[slot].y = STALE;
-        return;
-    }
     if (best.y != TAKE) return;
     ivec2 t = sites[s] + MOVES[best.x];
     scan(s, t, false, slot);
@@ -236,4 +242,5 @@ void main() {
     moved_sites[s] = t;
     outcome[slot].y = APPLIED;
 }
+#endif
 #endif
