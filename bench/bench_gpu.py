@@ -8,14 +8,16 @@ Ready to run as it is on a machine with a real GPU (the GL backend then uses it 
 EGL; on a machine without one, Mesa's llvmpipe renders on the CPU cores).  Per case and
 backend: the labels of the initial lattice (median of 3 draws, read back included), the
 global and local steps, the whole optimisation, the effects at scale 1, E_color as PSNR,
-and whether the local step's predicted E_color equals the recomputed one.  The GL row's
-first run of a size is preceded by an untimed warm-up (shader compilation).  The table is
+whether the local step's predicted E_color equals the recomputed one, and whether GL ends
+with the very sites the CPU does.  Each backend's first run is preceded by an untimed
+warm-up (shader compilation; loading numba's compiled loops).  The table is
 printed and written to bench/out/gpu.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import platform
 import statistics
 import sys
@@ -96,20 +98,28 @@ def run_case(img: np.ndarray, cells: int, backend: str, rule: str) -> dict:
         "exact": abs(hist["predicted"] - pattern.energy) <= 1e-9 * max(pattern.energy, 1.0),
         "iters": hist["global_iterations"],
         "sweeps": hist["local_sweeps"],
+        "sites": hashlib.sha256(np.ascontiguousarray(pattern.xy).tobytes()).hexdigest(),
     }
 
 
 def table(rows: list[dict]) -> str:
     head = (
         "| size | cells | backend | device | labels | global (iters) | local (sweeps) | "
-        "optimise | render | PSNR | predicted = recomputed |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|\n"
+        "optimise | render | PSNR | predicted = recomputed | same sites as cpu |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|\n"
     )
+    cpu = {r["size"]: r["sites"] for r in rows if r["backend"] == "cpu"}
+
+    def same(r: dict) -> str:
+        if r["backend"] == "cpu" or r["size"] not in cpu:
+            return "-"
+        return "yes" if cpu[r["size"]] == r["sites"] else "no"
+
     return head + "".join(
         f"| {r['size']} | {r['cells']} | {r['backend']} | {r['device']} | "
         f"{r['t_labels'] * 1e3:.1f} ms | {r['t_global']:.2f} s ({r['iters']}) | "
         f"{r['t_local']:.2f} s ({r['sweeps']}) | {r['t_total']:.2f} s | {r['t_render']:.2f} s | "
-        f"{r['psnr']:.2f} dB | {'yes' if r['exact'] else 'NO'} |\n"
+        f"{r['psnr']:.2f} dB | {'yes' if r['exact'] else 'NO'} | {same(r)} |\n"
         for r in rows
     )
 
@@ -134,8 +144,8 @@ def main() -> None:
     for w, h, cells in cases:
         img = photos.fit(source, w, h)
         for backend in args.backends:
-            if backend == "gl":  # compile the shaders outside the timings
-                run_case(photos.fit(source, 64, 64), 40, "gl", args.rule)
+            # Compile the shaders (GL) or load the compiled loops (CPU) outside the timings.
+            run_case(photos.fit(source, 64, 64), 40, backend, args.rule)
             r = run_case(img, cells, backend, args.rule)
             r.update(size=f"{w}x{h}", device=device_name(backend))
             rows.append(r)
