@@ -57,4 +57,8 @@ if ! $check -c 'import numpy, scipy' 2>/dev/null; then
         echo "  Fedora:        sudo dnf install python3-numpy python3-scipy"
         echo "  Arch:          sudo pacman -S python-numpy python-scipy"
     fi
+elif ! $check -c 'import sys, numba; sys.exit(tuple(map(int, numba.__version__.split(".")[:2])) < (0, 59))' 2>/dev/null; then
+    echo
+    echo "Optional: numba 0.59 or newer in GIMP's Python ($check) makes the filter about"
+    echo "7 times faster (pip install --user numba, or your distribution's python3-numba)."
 fi
