@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Build the Blender extension zips: the add-on with the engine and scipy inside.
+"""Build the Blender extension zips: the add-on with the engine, scipy and numba inside.
 
     python packaging/blender/build.py [--output build/blender] [--wheels ~/.cache/vitrail/wheels]
 
@@ -11,13 +11,14 @@ makes, validated with the validator that ships in Blender (the ``bpy`` wheel)::
         __init__.py, operators.py ...  (blender_addon/)
         vitrail/                       (the engine, engine/vitrail, vendored)
         wheels/scipy-*.whl             (8: 4 platforms x Python 3.11 and 3.13)
+        wheels/numba-*, llvmlite-*.whl (12: 3 platforms, no Intel Mac, x 2 Pythons)
       vitrail-<version>-linux_x64.zip  one zip per platform (--split-platforms), each with
-      vitrail-<version>-windows_x64.zip  only its own scipy wheels (Blender installs the one
+      vitrail-<version>-windows_x64.zip  only its own wheels (Blender installs the ones
       vitrail-<version>-macos_arm64.zip  for its Python: 3.11 in Blender 4.2-5.0, 3.13 in 5.1+)
       vitrail-<version>-macos_x64.zip
 
 Run it with the Python of the venv that has ``bpy`` (``make blender-zip``): the validator
-and builder are Blender's own ``blender_ext.py``.  scipy wheels are downloaded once with
+and builder are Blender's own ``blender_ext.py``.  The wheels are downloaded once with
 ``pip download`` into the cache folder, outside the clone, and never committed.  Unchanged
 inputs skip the build.
 """
@@ -42,9 +43,15 @@ ENGINE = REPO / "engine" / "vitrail"
 EXTENSION_ID = "vitrail"
 IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.pyo", ".*")
 
-# One scipy for every Blender: 1.17 supports numpy 1.26.4 (Blender 4.2-5.0, Python 3.11) and
-# numpy 2.x (Blender 5.1+, Python 3.13).
-SCIPY = "scipy==1.17.1"
+# One version of each wheel for every Blender: scipy 1.17 supports numpy 1.26.4 (Blender
+# 4.2-5.0, Python 3.11) and numpy 2.x (Blender 5.1+, Python 3.13); numba 0.68 (with its
+# llvmlite) supports numpy 1.22-2.5 and compiles the engine's inner loops.  numba has no
+# wheels for Intel Macs any more: there the engine runs its numpy code.
+WHEELS = {
+    "scipy": ("1.17.1", ("linux-x64", "windows-x64", "macos-arm64", "macos-x64")),
+    "numba": ("0.68.1", ("linux-x64", "windows-x64", "macos-arm64")),
+    "llvmlite": ("0.50.0", ("linux-x64", "windows-x64", "macos-arm64")),
+}
 PYTHONS = ("3.11", "3.13")
 # Blender platform -> pip --platform tags, oldest first, so the wheel runs on the oldest
 # system Blender supports that scipy still builds for.
@@ -83,9 +90,9 @@ def bpy_scripts() -> Path:
     return found[-1].parents[3]
 
 
-def _find_wheel(cache: Path, python: str, platform: str) -> Path | None:
+def _find_wheel(cache: Path, package: str, python: str, platform: str) -> Path | None:
     cp = "cp" + python.replace(".", "")
-    name = SCIPY.replace("==", "-")
+    name = f"{package}-{WHEELS[package][0]}"
     for path in sorted(glob.glob(str(cache / f"{name}-{cp}-{cp}-*.whl"))):
         tag = path.rsplit("-", 1)[1]
         wanted = WHEEL_SUFFIX[platform]
@@ -95,23 +102,24 @@ def _find_wheel(cache: Path, python: str, platform: str) -> Path | None:
     return None
 
 
-def scipy_wheel(cache: Path, python: str, platform: str) -> Path:
-    """The scipy wheel for ``python`` on ``platform``, downloaded into ``cache`` if missing."""
-    wheel = _find_wheel(cache, python, platform)
-    if wheel is not None:
-        return wheel
+def fetch_wheel(cache: Path, package: str, python: str, platform: str) -> Path:
+    """``package``'s wheel for ``python`` on ``platform``, downloaded into ``cache`` if missing."""
+    found = _find_wheel(cache, package, python, platform)
+    if found is not None:
+        return found
     cache.mkdir(parents=True, exist_ok=True)
+    spec = f"{package}=={WHEELS[package][0]}"
     for tag in PLATFORMS[platform]:
         command = [
             sys.executable, "-m", "pip", "download", "--quiet", "--no-deps",
             "--only-binary=:all:", "--implementation", "cp", "--python-version", python,
-            "--platform", tag, "--dest", str(cache), SCIPY,
+            "--platform", tag, "--dest", str(cache), spec,
         ]  # fmt: skip
         if subprocess.run(command).returncode == 0:
-            wheel = _find_wheel(cache, python, platform)
-            if wheel is not None:
-                return wheel
-    raise SystemExit(f"no {SCIPY} wheel for Python {python} on {platform}")
+            found = _find_wheel(cache, package, python, platform)
+            if found is not None:
+                return found
+    raise SystemExit(f"no {spec} wheel for Python {python} on {platform}")
 
 
 def _inputs_digest(wheels: list[Path]) -> str:
@@ -148,7 +156,13 @@ def blender_ext(scripts: Path, *args: str) -> None:
 def build(output: Path, cache: Path) -> list[Path]:
     """Build (unless nothing changed) and validate; return the zips."""
     version = engine_version()
-    wheels = [scipy_wheel(cache, py, plat) for plat in PLATFORMS for py in PYTHONS]
+    wheels = [
+        fetch_wheel(cache, package, py, plat)
+        for plat in PLATFORMS
+        for py in PYTHONS
+        for package, (_, platforms) in WHEELS.items()
+        if plat in platforms
+    ]
     digest = _inputs_digest(wheels)
     stamp = output / ".inputs-digest"
     zips = sorted(output.glob(f"{EXTENSION_ID}-{version}-*.zip"))
@@ -166,7 +180,7 @@ def build(output: Path, cache: Path) -> list[Path]:
     shutil.copytree(ENGINE, stage / "vitrail", ignore=IGNORE)
     (stage / "wheels").mkdir()
     for wheel in wheels:
-        # Hard links: the 35 MB wheels need no second copy on disk.
+        # Hard links: the 35-60 MB wheels need no second copy on disk.
         try:
             os.link(wheel, stage / "wheels" / wheel.name)
         except OSError:
@@ -194,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
         "--wheels",
         type=Path,
         default=Path(os.environ.get("VITRAIL_WHEELS", "~/.cache/vitrail/wheels")).expanduser(),
-        help="cache folder of downloaded scipy wheels (outside the clone)",
+        help="cache folder of downloaded wheels (outside the clone)",
     )
     args = parser.parse_args(argv)
     build(args.output.resolve(), args.wheels.expanduser().resolve())

@@ -404,6 +404,12 @@ def main() -> int:
     import scipy  # the add-on's wheel, installed by Blender with the extension
 
     results["scipy"] = {"version": scipy.__version__, "file": scipy.__file__}
+    kernels = sys.modules[module.__name__ + ".vitrail._kernels"]
+    results["compiled_loops"] = kernels.AVAILABLE
+    if kernels.AVAILABLE:
+        import numba
+
+        results["numba"] = {"version": numba.__version__, "file": numba.__file__}
     results["extension_dir"] = str(Path(module.__file__).parent)
     results["pil_blocked"] = "PIL" in sys.modules and sys.modules["PIL"] is None
     byte_image(out, results)

@@ -63,7 +63,10 @@ def engine(blender_run):
     """The engine as the zip vendors it (``make`` rebuilds the zip whenever engine/ changes),
     on the numpy of this venv and the scipy that Blender installed from the extension's
     wheel: the very code and libraries the add-on ran, outside Blender."""
-    _, results, _ = blender_run
+    out, results, _ = blender_run
+    # numba caches compiled code beside the sources, under the module's name in Blender
+    # (bl_ext...); imported here as plain "vitrail", the engine needs a cache of its own.
+    os.environ["NUMBA_CACHE_DIR"] = str(out / "numba-cache")
     sys.path.insert(0, str(Path(results["scipy"]["file"]).parents[1]))
     sys.path.insert(0, results["extension_dir"])
     import vitrail
@@ -83,7 +86,7 @@ def assert_same_picture(actual: np.ndarray, expected: np.ndarray, what: str, ato
     pytest.fail(f"{what} differs from the engine's output by up to {diff.max():.4g} ({hint})")
 
 
-def test_installed_from_the_zip_with_its_own_scipy(blender_run):
+def test_installed_from_the_zip_with_its_own_scipy_and_numba(blender_run):
     _, results, log = blender_run
     # 5.0.1 in make's venv; Blender adds " LTS" to its LTS versions.
     assert results["blender"].split()[0] == importlib.metadata.version("bpy")
@@ -93,6 +96,11 @@ def test_installed_from_the_zip_with_its_own_scipy(blender_run):
     python = "python{}.{}".format(*sys.version_info[:2])
     assert f"/{python}/site-packages/scipy/" in results["scipy"]["file"]
     assert results["pil_blocked"], "the add-on ran with Pillow and pypng unimportable"
+    # numba too (Linux, Windows and Apple-silicon zips): the engine ran its compiled loops,
+    # so the add-on's mosaics are the command line's.
+    assert results["compiled_loops"], "the engine in Blender ran without numba"
+    assert f"/{python}/site-packages/numba/" in results["numba"]["file"]
+    assert "/extensions/.local/" in results["numba"]["file"]
 
 
 def test_byte_image_equals_the_engine_output(blender_run, engine):
