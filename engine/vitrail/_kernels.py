@@ -67,7 +67,7 @@ _DY = np.array([0, 1, 1, 1, 0, -1, -1, -1], np.int64)
 # sqrt 2 and a little: a one-pixel move changes a distance by at most sqrt 2.
 _REACH = 1.41422
 # Window margin around a cell's bounding box, and its growth when too small.
-_MARGIN = 3
+_MARGIN = 4
 
 
 class Grid:
@@ -352,6 +352,14 @@ def local_sweep(
                 if n_near >= 0:
                     break
                 near = np.empty(2 * near.shape[0], np.int64)
+            # Nearest first: a pixel p of s can only go to u if |s - u| < 2 |p - s| + sqrt 2.
+            near_d2 = np.empty(n_near, np.int64)
+            for m in range(n_near):
+                u = near[m]
+                near_d2[m] = (xy[u, 0] - sx) ** 2 + (xy[u, 1] - sy) ** 2
+            by_distance = np.argsort(near_d2)
+            near[:n_near] = near[:n_near][by_distance]
+            near_d2 = near_d2[by_distance]
             # Candidate pixels: those that can change owner under some move.
             n_cand = 0
             edge = False
@@ -365,7 +373,10 @@ def local_sweep(
                     if own == s:
                         bo = -1
                         bd = 0
+                        bound = 2.0 * math.sqrt(ds2) + _REACH + 0.01
                         for m in range(n_near):
+                            if near_d2[m] > bound * bound:
+                                break  # no farther site can take p
                             u = near[m]
                             ux = xy[u, 0] - x
                             uy = xy[u, 1] - y
