@@ -161,31 +161,16 @@ def _energy_of(w, s0, s1, s2, q, c0, c1, c2, channels, paper):
 
 
 @_jit
-def _trade(
-    s,
-    t_x,
-    t_y,
-    n_cand,
-    c_pix,
-    c_inner,
-    c_other,
-    c_d2o,
-    width,
-    wt,
-    wc,
-    q,
-    channels,
-    acc,
-    partner,
-    part,
-    apply,
-    labels,
-):
+def _trade(s, t_x, t_y, n_cand, cands, width, refs, channels, acc, partner, part, apply, labels):
     """Sums traded when site ``s`` moves to (t_x, t_y); with ``apply``, relabel too.
 
-    ``acc`` gets the moving cell's (dW, dS0..2, dQ); ``partner``/``part`` the other cells'
-    (id, then dW, dS0..2, dQ).  Returns the number of partners.
+    ``cands`` holds the candidate pixels (pixel, inside s, other cell, its squared
+    distance) and ``refs`` the reference's per-pixel (w, w R, w |R|^2).  ``acc`` gets the
+    moving cell's (dW, dS0..2, dQ); ``partner``/``part`` the other cells' (id, then dW,
+    dS0..2, dQ).  Returns the number of partners.
     """
+    c_pix, c_inner, c_other, c_d2o = cands
+    wt, wc, q = refs
     for k in range(5):
         acc[k] = 0.0
     n_part = 0
@@ -407,6 +392,8 @@ def local_sweep(
             margin += _MARGIN
             regrown += 1
         # The exact change of E_color of each move.
+        cands = (c_pix, c_inner, c_other, c_d2o)
+        refs = (wt, wc, q)
         best = -1
         for j in range(8):
             tx = sx + _DX[j]
@@ -415,24 +402,7 @@ def local_sweep(
             if tx < 0 or tx >= width or ty < 0 or ty >= height or occ[ty * width + tx] >= 0:
                 continue
             n_part = _trade(
-                s,
-                tx,
-                ty,
-                n_cand,
-                c_pix,
-                c_inner,
-                c_other,
-                c_d2o,
-                width,
-                wt,
-                wc,
-                q,
-                channels,
-                acc,
-                partner,
-                part,
-                False,
-                labels,
+                s, tx, ty, n_cand, cands, width, refs, channels, acc, partner, part, False, labels
             )
             d = _moved_energy(s, ty * width + tx, acc, W, S, Q, color, channels, paper)
             d -= cell_e[s]
@@ -449,24 +419,7 @@ def local_sweep(
         ty = sy + _DY[best]
         t = ty * width + tx
         n_part = _trade(
-            s,
-            tx,
-            ty,
-            n_cand,
-            c_pix,
-            c_inner,
-            c_other,
-            c_d2o,
-            width,
-            wt,
-            wc,
-            q,
-            channels,
-            acc,
-            partner,
-            part,
-            True,
-            labels,
+            s, tx, ty, n_cand, cands, width, refs, channels, acc, partner, part, True, labels
         )
         e_s = _moved_energy(s, t, acc, W, S, Q, color, channels, paper)
         for k in range(n_part):
