@@ -135,7 +135,7 @@ def test_both_backends_solve_the_quadrants(quadrants):
 
 @pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
 @pytest.mark.parametrize("rule", ["mean", "paper"])
-def test_same_seed_same_sites_as_the_cpu(dev, rule):
+def test_same_seed_same_sites_as_the_cpu(dev, rule, shapes):
     # The same labels (exact ties on both), the same global moves, and local steps that
     # take the sites one by one in the same order: the same sites, seed by seed.
     from importlib import resources
@@ -144,8 +144,10 @@ def test_same_seed_same_sites_as_the_cpu(dev, rule):
 
     with resources.as_file(resources.files("vitrail") / "data" / "chelsea.png") as path:
         photo = Image.open(path).convert("RGB")
-    for size, seeds in ((64, range(4)), (96, range(1))):
-        img = np.asarray(photo.resize((size, size), Image.LANCZOS))
+    # A photo, and flat shapes, whose many exactly equal moves only the tie rule tells apart.
+    cases = [(np.asarray(photo.resize((s, s), Image.LANCZOS)), s, seeds) for s, seeds in
+             ((64, range(4)), (96, range(1)))] + [(shapes, "shapes", range(2))]  # fmt: skip
+    for img, size, seeds in cases:
         for seed in seeds:
             a, b = (
                 vitrail.optimize(img, cell_size=8, color_rule=rule, backend=k, seed=seed)

@@ -78,7 +78,7 @@ def _sweep_inputs(rule):
         order, state.labels.reshape(-1), w, state.xy, occ, box, grid.head, grid.nxt,
         grid.size, grid.gw, grid.gh, ref.color, ref.w, ref.wc, ref.q, state.stats.W,
         state.stats.S, state.stats.Q, state.colors, state.cell_e, rule == "paper",
-        state.energy, np.zeros(len(xy), bool),
+        state.energy, opt.tie_tolerance(ref, len(xy)), np.zeros(len(xy), bool),
     ]  # fmt: skip
 
 

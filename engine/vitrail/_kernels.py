@@ -278,6 +278,7 @@ def local_sweep(
     cell_e,
     paper,
     energy,
+    tie,
     touched,
 ):
     """One sweep of the local step over the sites in ``order``, each moved before the next.
@@ -285,7 +286,8 @@ def local_sweep(
     Updates ``labels`` (flat, H*W), ``xy``, ``occ`` (flat, site on a pixel or -1), ``box``
     (N, 4: y0, y1, x0, x1, a superset of each cell), the grid, the sums ``W, S, Q``, the
     ``colors`` and energies ``cell_e`` in place, and sets ``touched`` for every cell that
-    changed.  Returns (energy, moves, evaluations, window regrowths).
+    changed.  Moves within ``tie`` of the best count as equal (the lowest direction wins).
+    Returns (energy, moves, evaluations, window regrowths).
     """
     channels = color.shape[1]
     height = labels.shape[0] // width
@@ -410,8 +412,14 @@ def local_sweep(
                 o = partner[k]
                 d += _partner_energy(o, k, part, W, S, Q, colors, channels, paper) - cell_e[o]
             dE[j] = d
-            if best < 0 or d < dE[best]:
+        # vitrail._optimize.best_moves: the lowest direction within ``tie`` of the smallest.
+        low = np.inf
+        for j in range(8):
+            low = min(low, dE[j])
+        for j in range(8):
+            if dE[j] < np.inf and dE[j] <= low + tie:
                 best = j
+                break
         if best < 0 or not dE[best] < -1e-12 * max(energy, 1e-12):
             continue
         # Apply the best move: labels, sums, energies, colours, position, grid, boxes.

@@ -47,6 +47,28 @@ MARGIN = 4
 WINDOW_PIXELS = 1_000_000
 
 
+# Moves whose changes of E_color differ by less than TIE times a cell's mean Q (sum of
+# w |R|^2) count as equal, and the lowest direction wins: rounding, which differs with the
+# order of additions (the GPU's), is far smaller, and a real difference far larger.
+TIE = 1e-9
+
+
+def tie_tolerance(ref: Reference, n: int) -> float:
+    """The absolute tolerance of :func:`best_moves` for ``n`` sites (constant for a run)."""
+    return TIE * float(ref.q.sum()) / max(n, 1)
+
+
+def best_moves(dE: np.ndarray, tie: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per row of ``dE`` (N, 8): the chosen move and its change of E_color.
+
+    The lowest direction whose change is within ``tie`` of the smallest; rows with no
+    finite entry give an infinite change.
+    """
+    low = dE.min(axis=1, keepdims=True)
+    j = np.argmax(dE <= low + tie, axis=1)
+    return j, dE[np.arange(len(dE)), j]
+
+
 @dataclass
 class State:
     """The optimiser's working state: sites, their labels, per-cell sums and energies."""
@@ -169,8 +191,7 @@ def global_step(
     for it in range(iterations):
         report("global step", it / max(iterations, 1))
         dE = _estimate_moves(state)
-        j = np.argmin(dE, axis=1)
-        gain = dE[np.arange(len(j)), j]
+        j, gain = best_moves(dE, tie_tolerance(state.ref, len(state.xy)))
         move = gain < -1e-12 * max(previous, 1e-12)
         if not move.any():
             break
@@ -277,6 +298,7 @@ class _LocalStep:
         self.occ = np.full((h, w), -1, np.int32)
         self.occ[state.xy[:, 1], state.xy[:, 0]] = np.arange(self.n, dtype=np.int32)
         self.energy = state.energy
+        self.tie = tie_tolerance(state.ref, self.n)
         self.moves = 0
         self.evaluations = 0
         self.conflicts = 0
@@ -465,8 +487,7 @@ class _LocalStep:
         dE = es_new - st.cell_e[sg] + eo_change.reshape(m8, kk).sum(axis=1)
         dE = dE.reshape(nb, 8)
         dE[~valid] = np.inf
-        best_j = np.argmin(dE, axis=1)
-        gain = dE[np.arange(nb), best_j]
+        best_j, gain = best_moves(dE, self.tie)
         take = gain < -1e-12 * max(self.energy, 1e-12)
 
         # Window too small for the cell (it grew, or is long and thin): retry, larger.
@@ -592,6 +613,7 @@ def _local_compiled(
     grid = _kernels.Grid(xy, (h, w), np.sqrt(h * w / max(n, 1)))
     ref, st = state.ref, state.stats
     energy = state.energy
+    tie = tie_tolerance(ref, n)
     active = np.ones(n, bool)
     rng = np.random.default_rng(seed)
     moves = evaluations = regrown = done = 0
@@ -604,7 +626,7 @@ def _local_compiled(
         energy, m, e, g = _kernels.local_sweep(
             order, labels, w, xy, occ, box, grid.head, grid.nxt, grid.size, grid.gw,
             grid.gh, ref.color, ref.w, ref.wc, ref.q, st.W, st.S, st.Q, state.colors,
-            state.cell_e, state.rule == "paper", energy, touched,
+            state.cell_e, state.rule == "paper", energy, tie, touched,
         )  # fmt: skip
         moves, evaluations, regrown = moves + m, evaluations + e, regrown + g
         done = sweep + 1

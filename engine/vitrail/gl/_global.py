@@ -32,6 +32,7 @@ def global_step(backend, state, iterations: int, tolerance: float, report: Repor
         gain = res.buffer(reserve=8 * n)
         estimate = gpu.program("estimate")
         estimate["count"].value = n
+        estimate["tie"].value = _optimize.tie_tolerance(ref, n)
         gpu.draw(xy, backend.guess_reach(shape, n))
         gpu.cell_sums()
         for it in range(iterations):

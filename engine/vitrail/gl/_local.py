@@ -45,7 +45,7 @@ class _Groups:
         ):
             buf.bind_to_storage_buffer(k)
 
-    def run(self, sites: np.ndarray, radius: int, threshold: float):
+    def run(self, sites: np.ndarray, radius: int, threshold: float, tie: float):
         """The four passes over ``sites``; returns (best move, status, gain, limit).
 
         The sites before slot ``limit`` (the first stale one, or all) were committed where
@@ -61,6 +61,7 @@ class _Groups:
             prog["radius"].value = radius
             if k == 0:
                 prog["threshold"].value = threshold
+                prog["tie"].value = tie
                 prog.run((nb + 7) // 8)
             else:
                 if k == 3:
@@ -112,6 +113,7 @@ def local_step(backend, state, sweeps: int, tolerance: float, seed: int, report:
         groups.occupied.write(occupied.tobytes())
         active = np.ones(n, bool)
         rng = np.random.default_rng(seed)
+        tie = _optimize.tie_tolerance(ref, n)
         for sweep in range(sweeps):
             report("local step", sweep / max(sweeps, 1))
             start = energy
@@ -120,7 +122,7 @@ def local_step(backend, state, sweeps: int, tolerance: float, seed: int, report:
             while pending:
                 sites = pending.pop(0)
                 best, status, gain, limit = groups.run(
-                    sites, math.ceil(gpu.reach) + 3, -1e-12 * max(energy, 1e-12)
+                    sites, math.ceil(gpu.reach) + 3, -1e-12 * max(energy, 1e-12), tie
                 )
                 evaluations += len(sites)
                 applied = status == _APPLIED

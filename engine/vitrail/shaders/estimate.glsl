@@ -7,8 +7,9 @@
 // needed: one work group a site, its invocations sharing the window (the cell plus one
 // pixel, the cell's radius coming from cell_sums), then a fixed reduction tree, so the
 // sums come out the same every run.  Then the best move of each site: only that and its
-// gain come back to the CPU.  Like the CPU's, the scan adds in single precision (an
-// estimate needs no more).
+// gain come back to the CPU.  Like the CPU's, each pixel's change is a single-precision
+// term computed exactly as numpy does (``precise``: no fused or reordered operations), and
+// the terms are added in double, so the two differ only by the order of the additions.
 layout(local_size_x = 64) in;
 #include "common"
 
@@ -17,13 +18,21 @@ layout(std430, binding = 7) writeonly buffer Gain { double gain[]; };
 layout(std430, binding = 8) readonly buffer Radius { int cell_radius[]; };
 
 uniform int count;
+uniform double tie;     // moves this close to the best count as equal
 
-shared float partial[8][64];
+shared double partial[8][64];
 
-// Squared error, per unit weight, of pixel colour r against cell m's colour.
-float sqf(vec3 r, int m) {
-    vec3 d = r - vec3(load3(m, true));
-    return dot(d, d);
+// w times the squared error of pixel colour r against cell m's colour, in single precision
+// and in numpy's order: ((d0 d0 + d1 d1) + d2 d2), then times w.
+float weighted_error(float w, vec3 r, int m) {
+    precise vec3 d = r - vec3(load3(m, true));
+    precise float e = d.x * d.x;
+    if (CHANNELS == 3) {
+        e = e + d.y * d.y;
+        e = e + d.z * d.z;
+    }
+    precise float we = w * e;
+    return we;
 }
 
 void main() {
@@ -35,7 +44,7 @@ void main() {
     ivec2 lo = max(s - radius, ivec2(0));
     ivec2 hi = min(s + radius, size - 1);
     ivec2 extent = hi - lo + 1;
-    float acc[8] = float[8](0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    double acc[8] = double[8](0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for (int k = lane; k < extent.x * extent.y; k += 64) {
         ivec2 p = lo + ivec2(k % extent.x, k / extent.x);
         int own = texelFetch(labels, p, 0).r - 1;
@@ -49,12 +58,15 @@ void main() {
         vec4 texel = texelFetch(reference, p, 0);
         float w = texel.a;
         vec3 r = CHANNELS == 1 ? vec3(texel.r, 0.0, 0.0) : texel.rgb;
-        float e_own = w * sqf(r, own);
+        float e_own = weighted_error(w, r, own);
         for (int j = 0; j < 8; ++j) {
             bool enter = src[j] == i && own != i;
             bool leave = own == i && src[j] != i && src[j] >= 0;
             // p goes from own to src: the same change whichever of the two moves.
-            if (enter || leave) acc[j] += w * sqf(r, src[j]) - e_own;
+            if (enter || leave) {
+                precise float delta = weighted_error(w, r, src[j]) - e_own;
+                acc[j] += double(delta);
+            }
         }
     }
     for (int j = 0; j < 8; ++j) partial[j][lane] = acc[j];
@@ -66,15 +78,20 @@ void main() {
         barrier();
     }
     if (lane == 0) {
-        int b = -1;
-        double bestd = 0.0;
+        // The lowest direction within ``tie`` of the smallest change, as
+        // vitrail._optimize.best_moves: the CPU, adding in another order, chooses alike.
+        double low = 0.0;
+        bool any_move = false;
         for (int j = 0; j < 8; ++j) {
-            ivec2 t = s + MOVES[j];
-            if (!inside(t)) continue;
-            double d = double(partial[j][0]);
-            if (b < 0 || d < bestd) { b = j; bestd = d; }
+            if (!inside(s + MOVES[j])) continue;
+            low = any_move ? min(low, partial[j][0]) : partial[j][0];
+            any_move = true;
+        }
+        int b = -1;
+        for (int j = 0; j < 8 && b < 0; ++j) {
+            if (inside(s + MOVES[j]) && partial[j][0] <= low + tie) b = j;
         }
         best[i] = b;
-        gain[i] = bestd;
+        gain[i] = b >= 0 ? partial[b][0] : 0.0;
     }
 }

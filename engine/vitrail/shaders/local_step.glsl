@@ -35,6 +35,7 @@ layout(std430, binding = 11) buffer Moved { ivec2 moved_sites[]; };
 uniform int count;       // sites in the group
 uniform int radius;      // window: reach + 3 holds every pixel a move can trade
 uniform double threshold;
+uniform double tie;      // pass 0: moves this close to the best count as equal
 uniform int limit;       // pass 3: slots from here on are evaluated again
 
 const int NONE = 0, TAKE = 1, STALE = 2, APPLIED = 3;
@@ -147,9 +148,18 @@ void main() {
     valid[k][j] = ok;
     barrier();
     if (live && j == 0) {
-        int b = -1;
+        // The lowest direction within ``tie`` of the smallest change, as
+        // vitrail._optimize.best_moves: the CPU, adding in another order, chooses alike.
+        double low = 0.0;
+        bool any_move = false;
         for (int m = 0; m < 8; ++m) {
-            if (valid[k][m] && (b < 0 || change[k][m] < change[k][b])) b = m;
+            if (!valid[k][m]) continue;
+            low = any_move ? min(low, change[k][m]) : change[k][m];
+            any_move = true;
+        }
+        int b = -1;
+        for (int m = 0; m < 8 && b < 0; ++m) {
+            if (valid[k][m] && change[k][m] <= low + tie) b = m;
         }
         double g = b >= 0 ? change[k][b] : 0.0;
         outcome[slot] = ivec2(b, (b >= 0 && g < threshold) ? TAKE : NONE);
