@@ -60,5 +60,5 @@ if ! $check -c 'import numpy, scipy' 2>/dev/null; then
 elif ! $check -c 'import sys, numba; sys.exit(tuple(map(int, numba.__version__.split(".")[:2])) < (0, 59))' 2>/dev/null; then
     echo
     echo "Optional: numba 0.59 or newer in GIMP's Python ($check) makes the filter about"
-    echo "7 times faster (pip install --user numba, or your distribution's python3-numba)."
+    echo "5 times faster (pip install --user numba, or your distribution's python3-numba)."
 fi
