@@ -254,7 +254,11 @@ def _batches(xy: np.ndarray, active: np.ndarray, rng: np.random.Generator) -> li
 
 
 def requeue(pending: list[np.ndarray], retry: np.ndarray) -> None:
-    """Put retried sites into the next group; its overlap check keeps that exact."""
+    """Put retried sites into the next group; its overlap check keeps that exact (numpy).
+
+    The GL backend instead evaluates the rest of a group again before the next one, which
+    keeps the groups' order (see :mod:`vitrail.gl._local`).
+    """
     if len(retry):
         if pending:
             pending[0] = np.r_[pending[0], retry]

@@ -43,7 +43,12 @@ class VoronoiBackend(Protocol):
 
 
 class CpuBackend:
-    """Exact labels with scipy's Euclidean distance transform, then the tie rule applied."""
+    """Exact labels on the CPU.
+
+    With numba, :func:`compiled_labels` (a grid of sites; the tie rule costs nothing, so
+    ``exact_ties`` is always honoured).  Without it, scipy's Euclidean distance transform,
+    then the tie rule applied unless ``exact_ties`` is False.
+    """
 
     name = "cpu"
 
