@@ -371,20 +371,33 @@ def run_filter(procedure, run_mode, image, drawables, config, data):
             done.append((region, pattern, vitrail.render(pattern, params, like=source)))
         _save_sites(options["save_sites"], done[0][1])
         _apply(image, done, options, interactive, keep_selection_out=whole)
-    except vitrail.Cancelled:
-        return _result(procedure, Gimp.PDBStatusType.CANCEL)
-    except (vitrail.ImageError, vitrail.SiteError, vitrail.ParamError, CallingError) as e:
-        return _result(procedure, Gimp.PDBStatusType.CALLING_ERROR, str(e))
     except Exception as e:
-        traceback.print_exc()
-        return _result(
-            procedure,
-            Gimp.PDBStatusType.EXECUTION_ERROR,
-            f"Stained glass failed: {type(e).__name__}: {e}",
-        )
+        return _failure(procedure, e, "Stained glass", param_errors=True)
     finally:
         Gimp.progress_end()
     return _result(procedure, Gimp.PDBStatusType.SUCCESS)
+
+
+def _failure(procedure, error, what, *, param_errors=False):
+    """The procedure's result for ``error``: cancelled; a calling error for what the user
+    gave (image, site layout, region, and with ``param_errors`` the parameters), said as it
+    is; else an execution error saying ``what`` failed, with the traceback on stderr.
+    Called from an ``except`` clause."""
+    import vitrail
+
+    bad_input = (vitrail.ImageError, vitrail.SiteError, CallingError)
+    if param_errors:
+        bad_input += (vitrail.ParamError,)
+    if isinstance(error, vitrail.Cancelled):
+        return _result(procedure, Gimp.PDBStatusType.CANCEL)
+    if isinstance(error, bad_input):
+        return _result(procedure, Gimp.PDBStatusType.CALLING_ERROR, str(error))
+    traceback.print_exc()
+    return _result(
+        procedure,
+        Gimp.PDBStatusType.EXECUTION_ERROR,
+        f"{what} failed: {type(error).__name__}: {error}",
+    )
 
 
 def _sites_path_of(image, path):
@@ -515,17 +528,8 @@ def run_refine(procedure, run_mode, image, drawables, config, data):
             image.undo_group_end()
         if edits is not None:
             print(f"{BINARY}: refined {len(refined)} sites ({edits})", file=sys.stderr)
-    except vitrail.Cancelled:
-        return _result(procedure, Gimp.PDBStatusType.CANCEL)
-    except (vitrail.ImageError, vitrail.SiteError, CallingError) as e:
-        return _result(procedure, Gimp.PDBStatusType.CALLING_ERROR, str(e))
     except Exception as e:
-        traceback.print_exc()
-        return _result(
-            procedure,
-            Gimp.PDBStatusType.EXECUTION_ERROR,
-            f"Refining the stained glass failed: {type(e).__name__}: {e}",
-        )
+        return _failure(procedure, e, "Refining the stained glass")
     finally:
         Gimp.progress_end()
     return _result(procedure, Gimp.PDBStatusType.SUCCESS)
