@@ -52,20 +52,10 @@ def synthetic(width: int, height: int) -> np.ndarray:
     return (flat_shapes(height, width) * 255).astype(np.uint8)
 
 
-def _backend(name: str):
-    if name == "gl":
-        from vitrail.gl import GlBackend
-
-        return GlBackend()
-    from vitrail._voronoi import CpuBackend
-
-    return CpuBackend()
-
-
 def run_case(name: str, width: int, height: int, cells: int, rule: str, backend: str) -> dict:
     import photos
 
-    from vitrail import Params
+    from vitrail import Params, _mosaic
     from vitrail._optimize import generate
     from vitrail._pixels import to_working
     from vitrail._progress import Reporter
@@ -76,8 +66,8 @@ def run_case(name: str, width: int, height: int, cells: int, rule: str, backend:
         else photos.fit(photos.load(name), width, height)
     )
     color, alpha, _ = to_working(img)
-    params = Params(cells=cells, color_rule=rule)
-    b = _backend(backend)
+    params = Params(cells=cells, color_rule=rule, backend=backend)
+    b = _mosaic._backend(params)  # the engine's own choice, as vitrail.optimize makes it
     # The first use of the compiled loops in a process loads them from numba's cache (or
     # compiles them, once per install), and GL compiles its shaders: timed apart.
     t0 = time.perf_counter()

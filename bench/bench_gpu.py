@@ -34,16 +34,6 @@ CASES = [(512, 512, 1278), (4380, 2740, 30000), (3840, 2160, 20000)]
 TARGETS = {(512, 512): 0.1, (4380, 2740): 2.0}  # the real-GPU targets, seconds
 
 
-def _backend(name: str):
-    from vitrail._voronoi import CpuBackend
-
-    if name == "cpu":
-        return CpuBackend()
-    from vitrail.gl import GlBackend
-
-    return GlBackend()
-
-
 def device_name(backend: str) -> str:
     if backend == "cpu":
         return platform.processor() or platform.machine()
@@ -53,7 +43,7 @@ def device_name(backend: str) -> str:
 
 
 def run_case(img: np.ndarray, cells: int, backend: str, rule: str) -> dict:
-    from vitrail import Params
+    from vitrail import Params, _mosaic
     from vitrail._lattice import hex_lattice_sites
     from vitrail._optimize import generate
     from vitrail._pixels import to_working
@@ -64,7 +54,7 @@ def run_case(img: np.ndarray, cells: int, backend: str, rule: str) -> dict:
     color, alpha, _ = to_working(img)
     h, w = color.shape[:2]
     params = Params(cells=cells, color_rule=rule, backend=backend)
-    b = _backend(backend)
+    b = _mosaic._backend(params)  # the engine's own choice, as vitrail.optimize makes it
     xy = hex_lattice_sites(
         (h, w),
         interval=params.cell_size,
