@@ -311,14 +311,8 @@ class _LocalStep:
         self.grown = 0
 
     def boxes(self) -> np.ndarray:
-        """(N, 4) y0, y1, x0, x1 of each cell's bounding box."""
-        out = np.zeros((self.n, 4), np.int64)
-        for i, sl in enumerate(ndimage.find_objects(self.s.labels + 1, max_label=self.n)):
-            if sl is None:  # cannot happen for unique sites; keep the site pixel
-                x, y = self.s.xy[i]
-                out[i] = (y, y + 1, x, x + 1)
-            else:
-                out[i] = (sl[0].start, sl[0].stop, sl[1].start, sl[1].stop)
+        """(N, 4) y0, y1, x0, x1 of each cell's bounding box, grown where it was too small."""
+        out = _cell_boxes(self.s.labels, self.s.xy)
         g = self.grow[:, None]
         out += np.c_[-g, g, -g, g]
         np.clip(out[:, 0:2], 0, self.h, out=out[:, 0:2])
