@@ -79,6 +79,26 @@ def test_interpolated_frames_lie_exactly_between_their_key_frames():
     assert np.array_equal(out[6], vitrail.render(interpolate(a, b, 0.5), params, like=frames[6]))
 
 
+def test_steady_key_frames_agree_more_with_one_another():
+    # A pan of 1 px a frame across a photo: with steadiness, a site moves only for a
+    # clear gain, so consecutive key frames put their sites nearer to one another.
+    from importlib import resources
+
+    with resources.as_file(resources.files("vitrail") / "data" / "chelsea.png") as path:
+        photo = np.asarray(Image.open(path).convert("RGB"))
+    frames = [photo[40:168, 60 + d : 188 + d] for d in range(4)]
+
+    def shift(steadiness):
+        params = Params(cell_size=10, steadiness=steadiness)
+        sites = initial_sites(frames[0].shape[:2], params)
+        xy = [optimize_key_frame(f, sites, params).centres for f in frames]
+        return np.mean(
+            [np.linalg.norm(b - a, axis=1).mean() for a, b in zip(xy, xy[1:], strict=False)]
+        )
+
+    assert shift(0.01) < 0.9 * shift(0.0)
+
+
 def test_site_ids_are_the_same_in_every_frame():
     frames = clip(9)
     params = Params(key_every=4, **FAST)

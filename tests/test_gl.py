@@ -158,6 +158,27 @@ def test_same_seed_same_sites_as_the_cpu(dev, rule, shapes):
             assert a.history["local_moves"] > 0
 
 
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
+def test_steady_key_frames_same_sites_as_the_cpu(dev):
+    # Animation key frames move a site only for a gain over the floor, on both backends.
+    from importlib import resources
+
+    from PIL import Image
+
+    from vitrail._animate import initial_sites, optimize_key_frame
+
+    with resources.as_file(resources.files("vitrail") / "data" / "chelsea.png") as path:
+        photo = np.asarray(Image.open(path).convert("RGB").resize((64, 64), Image.LANCZOS))
+    sites = initial_sites((64, 64), vitrail.Params(cell_size=8))
+    free, steady, steady_gl = (
+        optimize_key_frame(photo, sites, vitrail.Params(cell_size=8, steadiness=s, backend=k))
+        for s, k in ((0.0, "cpu"), (0.02, "cpu"), (0.02, "gl"))
+    )
+    np.testing.assert_array_equal(steady.xy, steady_gl.xy)
+    assert steady_gl.energy == pytest.approx(steady.energy, rel=1e-9)
+    assert steady.history["local_moves"] > 0 and not np.array_equal(steady.xy, free.xy)
+
+
 # --- choosing ----------------------------------------------------------------------------
 
 

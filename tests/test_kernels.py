@@ -64,7 +64,7 @@ def test_estimate_and_sums_equal_numpy_bit_for_bit(monkeypatch, rule, channels, 
         np.testing.assert_array_equal(getattr(fast[1], name), getattr(slow[1], name))
 
 
-def _sweep_inputs(rule):
+def _sweep_inputs(rule, steadiness=0.0):
     ref, _ = _random_case(7, 36, 44, 1)
     xy = hex_lattice_sites(ref.shape, interval=6, jitter=0.5, seed=1)
     state = opt.State(ref, xy, compiled_labels(xy, ref.shape), rule)
@@ -74,21 +74,23 @@ def _sweep_inputs(rule):
     grid = _kernels.Grid(xy, ref.shape, 6.0)
     box = opt._cell_boxes(state.labels, xy)
     order = np.random.default_rng(0).permutation(len(xy))
+    floor = opt.move_floor(state.energy, len(xy), steadiness)
     return state, [
         order, state.labels.reshape(-1), w, state.xy, occ, box, grid.head, grid.nxt,
         grid.size, grid.gw, grid.gh, ref.color, ref.w, ref.wc, ref.q, state.stats.W,
         state.stats.S, state.stats.Q, state.colors, state.cell_e, rule == "paper",
-        state.energy, opt.tie_tolerance(ref, len(xy)), np.zeros(len(xy), bool),
+        state.energy, opt.tie_tolerance(ref, len(xy)), np.zeros(len(xy), bool), floor,
     ]  # fmt: skip
 
 
 @needs_numba
+@pytest.mark.parametrize("steadiness", [0.0, 0.05])
 @pytest.mark.parametrize("rule", ["mean", "paper"])
-def test_compiled_sweep_equals_its_python_source(rule):
+def test_compiled_sweep_equals_its_python_source(rule, steadiness):
     # The compiled sweep and the very same code run by Python: numba's integer and float
     # semantics change nothing.
-    _, compiled = _sweep_inputs(rule)
-    _, python = _sweep_inputs(rule)
+    _, compiled = _sweep_inputs(rule, steadiness)
+    _, python = _sweep_inputs(rule, steadiness)
     out_c = _kernels.local_sweep(*compiled)
     out_p = _kernels.local_sweep.py_func(*python)
     assert out_c[1] > 0 and out_c == pytest.approx(out_p, rel=0, abs=0)

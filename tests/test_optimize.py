@@ -139,3 +139,51 @@ def test_single_site_and_tiny_images():
     np.testing.assert_allclose(one.colors[0], 0.3, atol=1e-6)
     pixel = vitrail.optimize(np.ones((1, 1), np.uint8))
     assert len(pixel) == 1
+
+
+# --- steadiness (animation key frames) ---------------------------------------------------
+
+
+@LOCAL
+@pytest.mark.parametrize("rule", ["mean", "paper"])
+def test_steady_local_step_moves_a_site_only_for_the_floor(shapes, rule, local):
+    # One sweep: every move gains more than the floor (steadiness times the mean cell
+    # energy), so E falls by more than that per move; fewer sites move than without it,
+    # and the step stays exact.
+    xy = hex_lattice_sites(shapes.shape[:2], interval=8, jitter=0.4, seed=2)
+    _, free = local(fresh_state(shapes, xy, rule), 1, 0.0, 0, Reporter(None))
+    state = fresh_state(shapes, xy, rule)
+    before = state.energy
+    floor = opt.move_floor(before, len(xy), 0.02)
+    state, record = local(state, 1, 0.0, 0, Reporter(None), 0.02)
+    assert 0 < record["moves"] < free["moves"]
+    assert before - record["predicted_energy"] > record["moves"] * floor
+    labels, energy = recomputed(state)
+    np.testing.assert_array_equal(state.labels, labels)
+    assert record["predicted_energy"] == pytest.approx(energy, rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("rule", ["mean", "paper"])
+def test_steady_global_step_moves_only_where_the_estimate_clears_its_floor(shapes, rule):
+    xy = hex_lattice_sites(shapes.shape[:2], interval=8, jitter=0.4, seed=2)
+    start = fresh_state(shapes, xy, rule)
+    n = len(xy)
+    j, gain = opt.best_moves(opt._estimate_moves(start), opt.tie_tolerance(start.ref, n))
+    # A steadiness whose floor lies halfway between two of the estimated gains.
+    gains = np.unique(-gain[gain < 0])
+    middle = len(gains) // 2
+    s = (gains[middle - 1] + gains[middle]) / 2 / (opt.GLOBAL_STEADINESS * start.energy / n)
+    floor = opt.GLOBAL_STEADINESS * opt.move_floor(start.energy, n, s)
+    move = gain < -floor
+    assert 0 < move.sum() < (gain < 0).sum()
+    moved = xy + np.where(move[:, None], opt.MOVES[j], 0)
+    expected = opt._unique_positions(xy, moved, shapes.shape[1])
+    state, iterations = opt.global_step(start, BACKEND, 1, 0.0, Reporter(None), s)
+    assert iterations == 1
+    np.testing.assert_array_equal(state.xy, expected)
+    # A floor no move reaches: nothing moves in either step.
+    state, iterations = opt.global_step(fresh_state(shapes, xy, rule), BACKEND, 5, 0.0,
+                                        Reporter(None), 1e9)  # fmt: skip
+    assert iterations == 0 and np.array_equal(state.xy, xy)
+    state, record = opt.local_step(state, 5, 0.0, 0, Reporter(None), 1e9)
+    assert record["moves"] == 0 and np.array_equal(state.xy, xy)

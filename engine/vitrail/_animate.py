@@ -10,6 +10,11 @@ between the two key frames (taking colours from the frame's own image flickers, 
 notes).  Every frame is then drawn with the effects of section 5 from its own analytic
 diagram.
 
+Beyond the paper, key frames are *steadied* (``steadiness``): a site moves only where that
+lowers E_color by a clear margin, so that small changes of the picture do not send the
+sites of neighbouring key frames to different local optima, and the animation flickers
+less.  ``steadiness=0`` optimises as the paper does.
+
 Key frames do not depend on one another, so they are optimised in parallel, and a run
 over frames that starts and ends on key frames gives exactly the frames that a whole run
 gives there: a long video can be split over processes and machines.
@@ -236,7 +241,9 @@ def optimize_key_frame(image: np.ndarray, sites: np.ndarray, params: Params) -> 
     sites : (N, 2) int array
         The initial sites from :func:`initial_sites`, the same for every key frame.
     params : Params
-        Pattern parameters.
+        Pattern parameters, and ``steadiness``: a site moves only for a gain of at least
+        that fraction of the mean cell energy, so that key frames agree more (0: the
+        paper's optimisation).
 
     Returns
     -------
@@ -245,7 +252,9 @@ def optimize_key_frame(image: np.ndarray, sites: np.ndarray, params: Params) -> 
     """
     color, alpha, _ = to_working(image)
     backend = _mosaic._backend(params)
-    return _optimize.generate_from(color, alpha, sites, params, backend, Reporter(None))
+    return _optimize.generate_from(
+        color, alpha, sites, params, backend, Reporter(None), steadiness=params.steadiness
+    )
 
 
 def interpolate(a: Pattern, b: Pattern, t: float) -> FrameSites:

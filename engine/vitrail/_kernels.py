@@ -280,13 +280,16 @@ def local_sweep(
     energy,
     tie,
     touched,
+    floor,
 ):
     """One sweep of the local step over the sites in ``order``, each moved before the next.
 
     Updates ``labels`` (flat, H*W), ``xy``, ``occ`` (flat, site on a pixel or -1), ``box``
     (N, 4: y0, y1, x0, x1, a superset of each cell), the grid, the sums ``W, S, Q``, the
     ``colors`` and energies ``cell_e`` in place, and sets ``touched`` for every cell that
-    changed.  Moves within ``tie`` of the best count as equal (the lowest direction wins).
+    changed.  Moves within ``tie`` of the best count as equal (the lowest direction wins);
+    a site moves only if that lowers the energy by more than ``floor`` (and than 1e-12 of
+    it: :func:`vitrail._optimize.min_gain`).
     Returns (energy, moves, evaluations, window regrowths).
     """
     channels = color.shape[1]
@@ -420,7 +423,7 @@ def local_sweep(
             if dE[j] < np.inf and dE[j] <= low + tie:
                 best = j
                 break
-        if best < 0 or not dE[best] < -1e-12 * max(energy, 1e-12):
+        if best < 0 or not dE[best] < -max(1e-12 * max(energy, 1e-12), floor):
             continue
         # Apply the best move: labels, sums, energies, colours, position, grid, boxes.
         tx = sx + _DX[best]

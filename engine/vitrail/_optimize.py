@@ -53,6 +53,26 @@ WINDOW_PIXELS = 1_000_000
 TIE = 1e-9
 
 
+# A site of a steady optimisation (animation key frames) moves only for a gain of at least
+# ``steadiness`` times the mean cell energy; the global step's 3x3 estimate is approximate,
+# so there it must promise this many times as much.
+GLOBAL_STEADINESS = 5.0
+
+
+def move_floor(energy: float, n: int, steadiness: float) -> float:
+    """The least gain that moves a site: ``steadiness`` times the mean cell energy."""
+    return float(steadiness) * max(float(energy), 0.0) / max(n, 1)
+
+
+def min_gain(energy: float, floor: float = 0.0) -> float:
+    """The least fall of E_color that moves a site: ``floor``, but at least 1e-12 of E.
+
+    The relative 1e-12 keeps rounding from moving sites; ``floor`` (from
+    :func:`move_floor`) is 0 unless the optimisation is steadied.
+    """
+    return max(1e-12 * max(energy, 1e-12), floor)
+
+
 def tie_tolerance(ref: Reference, n: int) -> float:
     """The absolute tolerance of :func:`best_moves` for ``n`` sites (constant for a run)."""
     return TIE * float(ref.q.sum()) / max(n, 1)
@@ -175,15 +195,23 @@ def _unique_positions(old: np.ndarray, new: np.ndarray, width: int) -> np.ndarra
 
 
 def global_step(
-    state: State, backend, iterations: int, tolerance: float, report: Reporter
+    state: State,
+    backend,
+    iterations: int,
+    tolerance: float,
+    report: Reporter,
+    steadiness: float = 0.0,
 ) -> tuple[State, int]:
     """Move all sites at once until E_color stops falling (section 4.2).
 
     Returns the best state seen (the approximate estimate can make E_color rise: the
-    paper notes the sites may oscillate) and the number of iterations run.
+    paper notes the sites may oscillate) and the number of iterations run.  With
+    ``steadiness`` > 0 a site moves only where its estimated gain is at least
+    ``GLOBAL_STEADINESS * steadiness`` times the mean cell energy.
     """
     if hasattr(backend, "global_step"):  # the GL backend runs the whole step on the GPU
-        return backend.global_step(state, iterations, tolerance, report)
+        return backend.global_step(state, iterations, tolerance, report, steadiness)
+    n = len(state.xy)
     shape = state.labels.shape
     best_xy, best_e = state.xy.copy(), state.energy
     previous = best_e
@@ -191,8 +219,8 @@ def global_step(
     for it in range(iterations):
         report("global step", it / max(iterations, 1))
         dE = _estimate_moves(state)
-        j, gain = best_moves(dE, tie_tolerance(state.ref, len(state.xy)))
-        move = gain < -1e-12 * max(previous, 1e-12)
+        j, gain = best_moves(dE, tie_tolerance(state.ref, n))
+        move = gain < -min_gain(previous, GLOBAL_STEADINESS * move_floor(previous, n, steadiness))
         if not move.any():
             break
         new = state.xy + np.where(move[:, None], MOVES[j], 0)
@@ -303,6 +331,7 @@ class _LocalStep:
         self.occ[state.xy[:, 1], state.xy[:, 0]] = np.arange(self.n, dtype=np.int32)
         self.energy = state.energy
         self.tie = tie_tolerance(state.ref, self.n)
+        self.floor = 0.0  # move_floor, set per sweep
         self.moves = 0
         self.evaluations = 0
         self.conflicts = 0
@@ -486,7 +515,7 @@ class _LocalStep:
         dE = dE.reshape(nb, 8)
         dE[~valid] = np.inf
         best_j, gain = best_moves(dE, self.tie)
-        take = gain < -1e-12 * max(self.energy, 1e-12)
+        take = gain < -min_gain(self.energy, self.floor)
 
         # Window too small for the cell (it grew, or is long and thin): retry, larger.
         boxes[sites[at_edge]] += np.array([-MARGIN, MARGIN, -MARGIN, MARGIN])
@@ -566,17 +595,24 @@ class _LocalStep:
 
 
 def local_step(
-    state: State, sweeps: int, tolerance: float, seed: int, report: Reporter
+    state: State,
+    sweeps: int,
+    tolerance: float,
+    seed: int,
+    report: Reporter,
+    steadiness: float = 0.0,
 ) -> tuple[State, dict]:
     """Move sites one at a time with the exact change of E_color (section 4.3).
 
     Returns the state and a record: sweeps run, moves made, site evaluations, and the
     energy the step predicted (which equals E_color recomputed from scratch).  Compiled
-    (:mod:`vitrail._kernels`) where numba is installed, else in numpy, by groups.
+    (:mod:`vitrail._kernels`) where numba is installed, else in numpy, by groups.  With
+    ``steadiness`` > 0 a site moves only for a gain of at least that times the mean cell
+    energy at the start of the sweep (:func:`move_floor`).
     """
     if _kernels.AVAILABLE:
-        return _local_compiled(state, sweeps, tolerance, seed, report)
-    return _local_numpy(state, sweeps, tolerance, seed, report)
+        return _local_compiled(state, sweeps, tolerance, seed, report, steadiness)
+    return _local_numpy(state, sweeps, tolerance, seed, report, steadiness)
 
 
 def _cell_boxes(labels: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -593,7 +629,12 @@ def _cell_boxes(labels: np.ndarray, xy: np.ndarray) -> np.ndarray:
 
 
 def _local_compiled(
-    state: State, sweeps: int, tolerance: float, seed: int, report: Reporter
+    state: State,
+    sweeps: int,
+    tolerance: float,
+    seed: int,
+    report: Reporter,
+    steadiness: float = 0.0,
 ) -> tuple[State, dict]:
     """The local step with :func:`vitrail._kernels.local_sweep`: one call a sweep.
 
@@ -625,6 +666,7 @@ def _local_compiled(
             order, labels, w, xy, occ, box, grid.head, grid.nxt, grid.size, grid.gw,
             grid.gh, ref.color, ref.w, ref.wc, ref.q, st.W, st.S, st.Q, state.colors,
             state.cell_e, state.rule == "paper", energy, tie, touched,
+            move_floor(start, n, steadiness),
         )  # fmt: skip
         moves, evaluations, regrown = moves + m, evaluations + e, regrown + g
         done = sweep + 1
@@ -643,7 +685,12 @@ def _local_compiled(
 
 
 def _local_numpy(
-    state: State, sweeps: int, tolerance: float, seed: int, report: Reporter
+    state: State,
+    sweeps: int,
+    tolerance: float,
+    seed: int,
+    report: Reporter,
+    steadiness: float = 0.0,
 ) -> tuple[State, dict]:
     """The local step in numpy: independent groups of sites evaluated together."""
     step = _LocalStep(state)
@@ -653,6 +700,7 @@ def _local_numpy(
     for sweep in range(sweeps):
         report("local step", sweep / max(sweeps, 1))
         start = step.energy
+        step.floor = move_floor(start, step.n, steadiness)
         boxes = step.boxes()
         next_active = np.zeros(step.n, bool)
         pending = _batches(state.xy, active, rng)
@@ -712,12 +760,13 @@ def generate(color, alpha, params, backend, report: Reporter, *, density=None) -
 
 
 def generate_from(
-    color, alpha, xy: np.ndarray, params, backend, report: Reporter, *, ids=None
+    color, alpha, xy: np.ndarray, params, backend, report: Reporter, *, ids=None, steadiness=0.0
 ) -> Pattern:
     """Global step (4.2) and local step (4.3) from the initial sites ``xy`` (N, 2).
 
     Site i gets ID ``ids[i]`` (default i, the lattice order).  Animation key frames
-    (section 6) all start from the same ``xy``, so a site keeps its ID in every frame.
+    (section 6) all start from the same ``xy``, so a site keeps its ID in every frame, and
+    are steadied (``steadiness``, see :func:`local_step`) so that they agree more.
     """
     ref = Reference.from_image(color, alpha)
     shape = ref.shape
@@ -730,21 +779,23 @@ def generate_from(
     history = {"initial": state.energy, "cells": len(xy), "time_initial": time.perf_counter() - t0}
     t0 = time.perf_counter()
     state, iters = global_step(
-        state, backend, params.global_iterations, params.global_tolerance, report
+        state, backend, params.global_iterations, params.global_tolerance, report, steadiness
     )
     history.update(global_iterations=iters, time_global=time.perf_counter() - t0)
     history["global"] = state.energy
-    state = _local(state, params, backend, report, history)
+    state = _local(state, params, backend, report, history, steadiness)
     if ids is None:
         ids = np.arange(len(state.xy), dtype=np.int64)
     return _finish(state, np.array(ids, np.int64), params, history, alpha)
 
 
-def _local(state: State, params, backend, report: Reporter, history: dict) -> State:
+def _local(
+    state: State, params, backend, report: Reporter, history: dict, steadiness: float = 0.0
+) -> State:
     """The local step (on the backend's own, if it has one), recorded in ``history``."""
     t0 = time.perf_counter()
     state, record = getattr(backend, "local_step", local_step)(
-        state, params.local_sweeps, params.local_tolerance, params.seed, report
+        state, params.local_sweeps, params.local_tolerance, params.seed, report, steadiness
     )
     history.update(
         local=state.energy,

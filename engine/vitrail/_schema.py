@@ -367,6 +367,22 @@ SCHEMA: tuple[Param, ...] = (
         unit="frames",
         group="animation",
     ),
+    param(
+        "steadiness",
+        "float",
+        "Key-frame steadiness",
+        "A key frame's site moves only when that lowers E_color by at least this fraction of "
+        "the mean cell energy (five times as much in the global step, whose 3x3 estimate is "
+        "approximate). Key frames then agree more with one another, so the animation "
+        "flickers less and optimises faster, at a small cost in fidelity. 0 moves a site for "
+        "any gain, as the paper does.",
+        0.01,
+        minimum=0.0,
+        maximum=1.0,
+        soft_minimum=0.0,
+        soft_maximum=0.1,
+        group="animation",
+    ),
 )
 
 _BY_NAME = {p.name: p for p in SCHEMA}

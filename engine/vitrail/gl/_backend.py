@@ -78,17 +78,18 @@ class GlBackend:
         except TooFar as e:
             return self._cpu(str(e)).labels(xy, (h, w), exact_ties)
 
-    def global_step(self, state, iterations: int, tolerance: float, report):
+    def global_step(self, state, iterations: int, tolerance: float, report, steadiness=0.0):
         """The global step (4.2) on the GPU; see :func:`vitrail._optimize.global_step`."""
         try:
-            return _global.global_step(self, state, iterations, tolerance, report)
+            return _global.global_step(self, state, iterations, tolerance, report, steadiness)
         except TooFar as e:
-            return _optimize.global_step(state, self._cpu(str(e)), iterations, tolerance, report)
+            cpu = self._cpu(str(e))
+            return _optimize.global_step(state, cpu, iterations, tolerance, report, steadiness)
 
-    def local_step(self, state, sweeps: int, tolerance: float, seed: int, report):
+    def local_step(self, state, sweeps: int, tolerance: float, seed: int, report, steadiness=0.0):
         """The local step (4.3) on the GPU; see :func:`vitrail._optimize.local_step`."""
         try:
-            return _local.local_step(self, state, sweeps, tolerance, seed, report)
+            return _local.local_step(self, state, sweeps, tolerance, seed, report, steadiness)
         except TooFar as e:
             self._cpu(str(e))
-            return _optimize.local_step(state, sweeps, tolerance, seed, report)
+            return _optimize.local_step(state, sweeps, tolerance, seed, report, steadiness)

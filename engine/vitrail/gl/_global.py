@@ -12,7 +12,9 @@ from ._session import Session
 __all__ = ["global_step"]
 
 
-def global_step(backend, state, iterations: int, tolerance: float, report: Reporter):
+def global_step(
+    backend, state, iterations: int, tolerance: float, report: Reporter, steadiness: float = 0.0
+):
     """:func:`vitrail._optimize.global_step` with the labels, sums and estimate on the GPU.
 
     Per iteration the CPU gets back only each site's best move and gain (N ints and N
@@ -44,7 +46,8 @@ def global_step(backend, state, iterations: int, tolerance: float, report: Repor
             backend.ctx.memory_barrier()
             j = np.frombuffer(best.read(), np.int32)
             g = np.frombuffer(gain.read(), np.float64)
-            move = (j >= 0) & (g < -1e-12 * max(previous, 1e-12))
+            floor = _optimize.GLOBAL_STEADINESS * _optimize.move_floor(previous, n, steadiness)
+            move = (j >= 0) & (g < -_optimize.min_gain(previous, floor))
             if not move.any():
                 break
             new = xy + np.where(move[:, None], _optimize.MOVES[np.maximum(j, 0)], 0)

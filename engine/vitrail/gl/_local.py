@@ -77,7 +77,15 @@ class _Groups:
         return out[:, 0], out[:, 1], gain, limit
 
 
-def local_step(backend, state, sweeps: int, tolerance: float, seed: int, report: Reporter):
+def local_step(
+    backend,
+    state,
+    sweeps: int,
+    tolerance: float,
+    seed: int,
+    report: Reporter,
+    steadiness: float = 0.0,
+):
     """:func:`vitrail._optimize.local_step` with the evaluation and the moves on the GPU.
 
     The groups are the CPU's (:func:`vitrail._optimize._batches`, same seed, same
@@ -117,12 +125,13 @@ def local_step(backend, state, sweeps: int, tolerance: float, seed: int, report:
         for sweep in range(sweeps):
             report("local step", sweep / max(sweeps, 1))
             start = energy
+            floor = _optimize.move_floor(start, n, steadiness)
             groups.active.clear()
             pending = _optimize._batches(xy, active, rng)
             while pending:
                 sites = pending.pop(0)
                 best, status, gain, limit = groups.run(
-                    sites, math.ceil(gpu.reach) + 3, -1e-12 * max(energy, 1e-12), tie
+                    sites, math.ceil(gpu.reach) + 3, -_optimize.min_gain(energy, floor), tie
                 )
                 evaluations += len(sites)
                 applied = status == _APPLIED
