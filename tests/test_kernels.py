@@ -163,3 +163,31 @@ def test_groups_are_the_same_on_both_paths(monkeypatch):
     assert len(fast) == len(slow) > 1
     for a, b in zip(fast, slow, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+@needs_numba
+@settings(max_examples=20, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    channels=st.sampled_from([1, 3]),
+    scale=st.sampled_from([1.0, 1.5, 3.0]),
+    glass=st.booleans(),
+)
+def test_compiled_lead_gives_the_numpy_pixels(seed, channels, scale, glass):
+    # The lead's coverage and blend, compiled and in numpy: the same float32 pixels.
+    from vitrail._render import render_mosaic
+
+    rng = np.random.default_rng(seed)
+    h, w, n = 30, 44, 25
+    flat = rng.choice(h * w, size=n, replace=False)
+    centres = np.stack([flat % w, flat // w], axis=1) + rng.random((n, 2)) * 0.9
+    colors = rng.random((n, channels)).astype(np.float32)
+    params = vitrail.Params(lead_width=1.5, lead_contrast=3.0, glass_variation=0.1 * glass)
+    pattern = vitrail.Pattern((h, w), np.arange(n), centres, colors, None, params)
+    compiled, _ = render_mosaic(pattern, scale=scale)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(_kernels, "AVAILABLE", False)
+        numpy_, _ = render_mosaic(pattern, scale=scale)
+    np.testing.assert_array_equal(compiled, numpy_)
+    lead = vitrail._render.lead_color_value(params, channels).astype(np.float32)
+    assert np.all(np.abs(compiled - lead) < 1e-6, axis=2).any()  # some pixels are all lead

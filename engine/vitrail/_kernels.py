@@ -59,6 +59,7 @@ __all__ = [
     "nearest_labels",
     "cell_sums",
     "estimate_moves",
+    "lead_blend",
 ]
 
 # The 8 moves, as in vitrail._optimize.MOVES (counter-clockwise from +x).
@@ -614,3 +615,43 @@ def greedy_colouring(order, ptr, nbrs, color):
         while used[c] == stamp:
             c += 1
         color[v] = c
+
+
+@_jit
+def lead_blend(start, length, pcell, prow, w_out, counts, nx, ny, cc, half, lead, glass):
+    """Blend the lead into ``glass`` ((pixels, C) float32, in place), piece by piece.
+
+    Piece k covers pixels ``start[k]`` to ``start[k] + length[k]`` of cell ``pcell[k]`` on
+    output row ``prow[k]``.  A pixel's coverage is the largest over the cell's edges of the
+    overlap of its one-pixel box with the band of half-width ``half`` along the edge
+    (normal ``nx, ny``, offset ``cc``), clipped to [0, 1]; in float32 with the very
+    operations of :meth:`vitrail._render._Frame._draw_lead`, so both give the same pixels.
+    """
+    channels = glass.shape[1]
+    cap = nx.shape[1]
+    a = np.empty(cap, np.float32)
+    b = np.empty(cap, np.float32)
+    hw = np.empty(cap, np.float32)
+    h = np.float32(0.5)
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    for k in range(start.shape[0]):
+        ce = pcell[k]
+        m = counts[ce]
+        yc = prow[k] + 0.5
+        for t in range(m):
+            a[t] = np.float32(nx[ce, t])
+            b[t] = np.float32(ny[ce, t] * yc - cc[ce, t])
+            hw[t] = np.float32(half[ce, t])
+        for pix in range(start[k], start[k] + length[k]):
+            x = np.float32((pix % w_out) + 0.5)
+            cov = -np.inf
+            for t in range(m):
+                d = a[t] * x + b[t]
+                c = min(d + h, hw[t]) - max(d - h, -hw[t])
+                if c > cov:
+                    cov = c
+            cov = np.float32(min(max(cov, zero), one))
+            for ch in range(channels):
+                g = glass[pix, ch]
+                glass[pix, ch] = g + (lead[ch] - g) * cov

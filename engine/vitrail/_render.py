@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _kernels
 from ._diagram import Diagram, clip_convex, voronoi_diagram
 from ._pattern import Pattern
 from ._schema import Params, color_to_rgb
@@ -514,9 +515,15 @@ class _Frame:
         prow = np.r_[row, row]
         keep = length > 0
         start, length, pcell, prow = start[keep], length[keep], pcell[keep], prow[keep]
-        k_all = self.counts[pcell]
         inward, cc = self.edge_lines()
         nx, ny = inward[..., 0], inward[..., 1]
+        if _kernels.AVAILABLE:
+            _kernels.lead_blend(
+                start, length, pcell, prow, w_out, self.counts, np.ascontiguousarray(nx),
+                np.ascontiguousarray(ny), cc, half, lead, glass,
+            )  # fmt: skip
+            return
+        k_all = self.counts[pcell]
         for k in np.unique(k_all):
             sel = k_all == k
             st, ln, ce = start[sel], length[sel], pcell[sel]
