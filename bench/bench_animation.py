@@ -68,16 +68,13 @@ def run_case(clip: list[np.ndarray], key_every: int, workers: int, steadiness=No
     params = vitrail.Params(key_every=key_every)
     if steadiness is not None:
         params = params.replace(steadiness=steadiness)
-    digest = hashlib.sha256()
-    diffs, previous = [], None
+    # Only the animation is timed: the frames are hashed and compared afterwards.
     t0 = time.perf_counter()
-    for _, image in vitrail.animate(clip, params, workers=workers):
-        digest.update(image.tobytes())
-        current = image.astype(np.float32) / 255.0
-        if previous is not None:
-            diffs.append(float(np.abs(current - previous).mean()))
-        previous = current
+    frames = [image for _, image in vitrail.animate(clip, params, workers=workers)]
     seconds = time.perf_counter() - t0
+    digest = hashlib.sha256()
+    for image in frames:
+        digest.update(image.tobytes())
     keys = len(vitrail.KeyFrames(key_every, 0, len(clip) - 1).keys())
     return {
         "steadiness": params.steadiness,
@@ -86,7 +83,7 @@ def run_case(clip: list[np.ndarray], key_every: int, workers: int, steadiness=No
         "keys": keys,
         "seconds": seconds,
         "per_frame": seconds / len(clip),
-        "flicker": float(np.mean(diffs)) if diffs else 0.0,
+        "flicker": flicker(frames),
         "digest": digest.hexdigest(),
     }
 
