@@ -241,7 +241,7 @@ def optimize_key_frame(image: np.ndarray, sites: np.ndarray, params: Params) -> 
     sites : (N, 2) int array
         The initial sites from :func:`initial_sites`, the same for every key frame.
     params : Params
-        Pattern parameters, and ``steadiness``: a site moves only for a gain of at least
+        Pattern parameters, and ``steadiness``: a site moves only for a gain of more than
         that fraction of the mean cell energy, so that key frames agree more (0: the
         paper's optimisation).
 

@@ -53,7 +53,7 @@ WINDOW_PIXELS = 1_000_000
 TIE = 1e-9
 
 
-# A site of a steady optimisation (animation key frames) moves only for a gain of at least
+# A site of a steady optimisation (animation key frames) moves only for a gain of more than
 # ``steadiness`` times the mean cell energy; the global step's 3x3 estimate is approximate,
 # so there it must promise this many times as much.
 GLOBAL_STEADINESS = 5.0
@@ -607,7 +607,7 @@ def local_step(
     Returns the state and a record: sweeps run, moves made, site evaluations, and the
     energy the step predicted (which equals E_color recomputed from scratch).  Compiled
     (:mod:`vitrail._kernels`) where numba is installed, else in numpy, by groups.  With
-    ``steadiness`` > 0 a site moves only for a gain of at least that times the mean cell
+    ``steadiness`` > 0 a site moves only for a gain of more than that times the mean cell
     energy at the start of the sweep (:func:`move_floor`).
     """
     if _kernels.AVAILABLE:

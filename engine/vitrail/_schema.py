@@ -371,7 +371,7 @@ SCHEMA: tuple[Param, ...] = (
         "steadiness",
         "float",
         "Key-frame steadiness",
-        "A key frame's site moves only when that lowers E_color by at least this fraction of "
+        "A key frame's site moves only when that lowers E_color by more than this fraction of "
         "the mean cell energy (five times as much in the global step, whose 3x3 estimate is "
         "approximate). Key frames then agree more with one another, so the animation "
         "flickers less and optimises faster, at a small cost in fidelity. 0 moves a site for "
