@@ -153,12 +153,6 @@ def table(
     return "\n".join(lines) + "\n"
 
 
-def vitrail_default_steadiness() -> float:
-    import vitrail
-
-    return vitrail.Params().steadiness
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--frames", type=int, default=120)
@@ -192,7 +186,9 @@ def main() -> None:
         )
     psnr = {}
     if args.paper_key_every:
-        for s in (vitrail_default_steadiness(), 0.0):
+        import vitrail
+
+        for s in (vitrail.Params().steadiness, 0.0):
             psnr[s] = key_frame_psnr(clip, 8, s)
     text = table(rows, input_flicker, args.frames, args.size, args.photo, psnr)
     print(text)

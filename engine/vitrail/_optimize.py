@@ -73,6 +73,11 @@ def min_gain(energy: float, floor: float = 0.0) -> float:
     return max(1e-12 * max(energy, 1e-12), floor)
 
 
+def global_min_gain(energy: float, n: int, steadiness: float) -> float:
+    """:func:`min_gain` of the global step, whose floor is ``GLOBAL_STEADINESS`` times higher."""
+    return min_gain(energy, GLOBAL_STEADINESS * move_floor(energy, n, steadiness))
+
+
 def tie_tolerance(ref: Reference, n: int) -> float:
     """The absolute tolerance of :func:`best_moves` for ``n`` sites (constant for a run)."""
     return TIE * float(ref.q.sum()) / max(n, 1)
@@ -220,7 +225,7 @@ def global_step(
         report("global step", it / max(iterations, 1))
         dE = _estimate_moves(state)
         j, gain = best_moves(dE, tie_tolerance(state.ref, n))
-        move = gain < -min_gain(previous, GLOBAL_STEADINESS * move_floor(previous, n, steadiness))
+        move = gain < -global_min_gain(previous, n, steadiness)
         if not move.any():
             break
         new = state.xy + np.where(move[:, None], MOVES[j], 0)

@@ -46,8 +46,7 @@ def global_step(
             backend.ctx.memory_barrier()
             j = np.frombuffer(best.read(), np.int32)
             g = np.frombuffer(gain.read(), np.float64)
-            floor = _optimize.GLOBAL_STEADINESS * _optimize.move_floor(previous, n, steadiness)
-            move = (j >= 0) & (g < -_optimize.min_gain(previous, floor))
+            move = (j >= 0) & (g < -_optimize.global_min_gain(previous, n, steadiness))
             if not move.any():
                 break
             new = xy + np.where(move[:, None], _optimize.MOVES[np.maximum(j, 0)], 0)
