@@ -231,3 +231,30 @@ def test_the_engine_never_outlives_its_host(tmp_path, how):
         child.kill()
     child.wait(timeout=30)
     assert _gone(engine_pid), "the engine process outlived its host"
+
+
+def test_an_8_bit_job_is_the_float_job_of_its_bytes_over_255(engine):
+    """A preview sends GIMP's 8-bit thumbnails and gets 8-bit pixels back: the mosaic of
+    the bytes / 255, rounded to the nearest byte, in the process and in-process."""
+    _, image = _job(4)
+    h, w = image.shape[:2]
+    raw = np.rint(image * 255).astype(np.uint8)
+    density = np.zeros((h, w), np.uint8)
+    density[: h // 2] = 255
+    job = process.Job(
+        "mosaic", raw.tobytes(), raw.shape, dict(PARAMS), density=density.tobytes(), format="u8"
+    )
+    remote, local = engine.run(job), process.run_job(job)
+    assert remote.format == local.format == "u8"
+    assert remote.image == local.image and remote.sites == local.sites
+    params = vitrail.Params(**PARAMS)
+    as_float = raw.astype(np.float32) / 255
+    pattern = vitrail.optimize(as_float, params, density=density.astype(np.float32) / 255)
+    expected = vitrail.render(pattern, params, like=as_float)
+    want = np.rint(np.clip(expected, 0, 1) * 255).astype(np.uint8)
+    assert np.frombuffer(remote.image, np.uint8).reshape(raw.shape).tobytes() == want.tobytes()
+    with pytest.raises(process.EngineError, match="pixel format 'u16'"):
+        engine.run(process.Job("mosaic", raw.tobytes(), raw.shape, format="u16"))
+    short = process.Job("mosaic", raw.tobytes()[:-1], raw.shape, format="u8")
+    with pytest.raises(process.EngineError, match="bytes"):
+        engine.run(short)

@@ -89,3 +89,33 @@ def test_a_misspelt_parameter_is_a_param_error_with_a_suggestion():
     with pytest.raises(vitrail.ParamError, match="did you mean cell_size"):
         vitrail.Params().replace(cell_sise=10)
     assert vitrail.Params(cell_size=10).cell_size == 10
+
+
+def test_scaled_params_scale_every_length_in_pixels_and_the_cell_count():
+    from vitrail import Params, scaled_params
+
+    params = Params(cell_size=40.0, lead_width=4.0, lead_contrast=2.0, output_scale=3.0)
+    small = scaled_params(params, 0.25)
+    assert (small.cell_size, small.lead_width, small.lead_contrast) == (10.0, 1.0, 0.5)
+    assert small.output_scale == 1.0 and small.cells == 0
+    assert (
+        small.replace(cell_size=40.0, lead_width=4.0, lead_contrast=2.0, output_scale=3.0) == params
+    )
+    # A cell count is per picture: a copy that shows a quarter of it gets a quarter.
+    assert scaled_params(Params(cells=1000), 0.5, area=0.25).cells == 250
+    # Lengths stay in their allowed range (cells of 2 px at the least).
+    assert scaled_params(Params(cell_size=4.0), 0.1).cell_size == 2.0
+    assert scaled_params(params, 1.0).cell_size == 40.0
+    for scale, area in [(0.0, 1.0), (float("nan"), 1.0), (1.0, 0.0), (1.0, 1.5)]:
+        with pytest.raises(vitrail.ParamError):
+            scaled_params(params, scale, area)
+
+
+def test_presets_are_valid_and_paper_is_the_papers_method():
+    from vitrail import PRESETS, Params
+
+    by_nick = {p.nick: p for p in PRESETS}
+    assert by_nick["default"].params() == Params()
+    paper = by_nick["paper"].params()
+    assert (paper.color_rule, paper.detail, paper.relocation) == ("paper", 0.0, 0)
+    assert len(by_nick) == len(PRESETS) and all(p.label and p.help for p in PRESETS)

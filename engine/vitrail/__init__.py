@@ -48,6 +48,9 @@ _EXPORTS = {
     "Param": "_schema",
     "ParamError": "_schema",
     "Params": "_schema",
+    "PRESETS": "_schema",
+    "Preset": "_schema",
+    "scaled_params": "_schema",
     "cutting_pattern_svg": "_svg",
     "mosaic_svg": "_svg",
     "save_cutting_pattern_svg": "_svg",
@@ -55,6 +58,7 @@ _EXPORTS = {
 }
 
 __all__ = [
+    "PRESETS",
     "SCHEMA",
     "Animator",
     "Cancelled",
@@ -67,6 +71,7 @@ __all__ = [
     "ParamError",
     "Params",
     "Pattern",
+    "Preset",
     "SiteError",
     "animate",
     "cutting_pattern_svg",
@@ -78,6 +83,7 @@ __all__ = [
     "render",
     "save_cutting_pattern_svg",
     "save_mosaic_svg",
+    "scaled_params",
     "stained_glass",
     "voronoi_diagram",
 ]
@@ -89,7 +95,16 @@ if TYPE_CHECKING:  # type checkers and IDEs see the names as if imported eagerly
     from ._pattern import Pattern, SiteError
     from ._pixels import ImageError
     from ._progress import Cancelled
-    from ._schema import SCHEMA, Choice, Param, ParamError, Params
+    from ._schema import (
+        PRESETS,
+        SCHEMA,
+        Choice,
+        Param,
+        ParamError,
+        Params,
+        Preset,
+        scaled_params,
+    )
     from ._svg import cutting_pattern_svg, mosaic_svg, save_cutting_pattern_svg, save_mosaic_svg
 
 

@@ -12,12 +12,23 @@ import dataclasses
 import difflib
 import functools
 import json
+import math
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["Choice", "Param", "SCHEMA", "Params", "ParamError", "param"]
+__all__ = [
+    "Choice",
+    "PRESETS",
+    "Param",
+    "Preset",
+    "SCHEMA",
+    "Params",
+    "ParamError",
+    "param",
+    "scaled_params",
+]
 
 
 class ParamError(ValueError):
@@ -494,3 +505,58 @@ def schema_param(name: str) -> Param:
         return _BY_NAME[name]
     except KeyError:
         raise ParamError(f"unknown parameter {name!r}") from None
+
+
+# --- presets and previews (standard library only: hosts read them without numpy) ---------
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named set of parameter values; every parameter it does not name takes its default."""
+
+    nick: str
+    label: str
+    help: str
+    values: Mapping[str, Any]
+
+    def params(self) -> Any:
+        """The :class:`Params` of this preset."""
+        return Params(**self.values)
+
+
+PRESETS: tuple[Preset, ...] = (
+    Preset("default", "Default", "vitrail's defaults: the paper's method and its gains.", {}),
+    Preset(
+        "paper",
+        "Paper (Dobashi 2002)",
+        "The paper's method exactly: each cell takes the colour under its site, the uniform "
+        "jittered lattice, the global and local steps only (no detail map, no relocation).",
+        {"color_rule": "paper", "detail": 0.0, "relocation": 0},
+    ),
+)
+
+
+def scaled_params(params: Any, scale: float, area: float = 1.0) -> Any:
+    """The parameters that give ``params``' look to a copy of the picture scaled by
+    ``scale`` that shows ``area`` of it (a preview).
+
+    Every length in pixels (the parameters whose unit is ``px``: cell size, lead widths)
+    is multiplied by ``scale``, clamped to its allowed range; a cell count is multiplied
+    by ``area``, the fraction of the picture's pixels the copy shows; the output scale is
+    1 (the copy is drawn as it is).  ``scale`` 1 and ``area`` 1 give ``params`` back
+    (output scale aside).
+    """
+    if not (scale > 0.0 and math.isfinite(scale)) or not (0.0 < area <= 1.0):
+        raise ParamError(
+            f"a preview needs a scale above 0 and an area in (0, 1], not {scale}, {area}"
+        )
+    changes: dict[str, Any] = {"output_scale": 1.0}
+    for p in SCHEMA:
+        if p.unit == "px":
+            value = getattr(params, p.name) * scale
+            lo = p.minimum if p.minimum is not None else value
+            hi = p.maximum if p.maximum is not None else value
+            changes[p.name] = min(max(value, lo), hi)
+    if params.cells:
+        changes["cells"] = max(1, round(params.cells * area))
+    return params.replace(**changes)

@@ -16,6 +16,8 @@ host has one code path whichever side the engine is on.
   alpha), 3 (RGB) or 4 (RGBA), colour non-linear (sRGB-encoded) as in the image file, alpha
   straight.  Every precision a host has (8-bit, 16-bit, half, float) converts to this
   without loss.  The density map is float32 ``(H, W)``, bright where cells are smaller.
+  A job may say ``"format": "u8"`` instead (a preview's 8-bit thumbnails): then its image,
+  its density map and the result are bytes, 0 to 255, in the same layout.
 - **Parameters** are ``Params.to_dict()`` keywords (schema names and JSON values); missing
   ones take the schema's default.  ``None`` in a refine job means "the layout's own".
 - **Sites** are the JSON site layout of ``Pattern.to_dict()`` (format ``vitrail-sites``).
@@ -37,7 +39,7 @@ raw bytes, never base64, and nothing is written to disk, so a dead process leave
 host -> engine::
 
     {"op": "run", "contract": 1, "task": "mosaic" | "refine", "params": {...} | null,
-     "image": {"shape": [H, W, C]}, "density": {"shape": [H, W]} | null,
+     "image": {"shape": [H, W, C], "format": "f32" | "u8"}, "density": {"shape": [H, W]} | null,
      "sites": {...} | null, "save_sites": "path" | null,
      "payloads": [image bytes, density bytes]}
     {"op": "cancel"}                      (while a job runs; the job ends with Cancelled)
@@ -46,7 +48,8 @@ engine -> host::
 
     {"event": "ready", "contract": 1, "engine": "0.1.0", "python": "3.13.5", "numba": true}
     {"event": "progress", "stage": "global step", "fraction": 0.4}
-    {"event": "result", "image": {"shape": [H', W', C]}, "sites": {...}, "payloads": [n]}
+    {"event": "result", "image": {"shape": [H', W', C], "format": ...}, "sites": {...},
+     "payloads": [n]}
     {"event": "error", "kind": "SiteError", "message": "..."}
 
 The engine process ends when its standard input closes, so it never outlives its host: a
@@ -113,6 +116,7 @@ class Job:
     density: bytes | bytearray | memoryview | None = None
     sites: dict[str, Any] | None = None
     save_sites: str | None = None  # also write the result's layout there (atomically)
+    format: str = "f32"  # or "u8": image, density and result as bytes 0..255
 
     def header(self) -> dict[str, Any]:
         h, w, _ = self.shape
@@ -121,7 +125,7 @@ class Job:
             "contract": CONTRACT,
             "task": self.task,
             "params": self.params,
-            "image": {"shape": list(self.shape)},
+            "image": {"shape": list(self.shape), "format": self.format},
             "density": None if self.density is None else {"shape": [h, w]},
             "sites": self.sites,
             "save_sites": self.save_sites,
@@ -130,11 +134,13 @@ class Job:
 
 @dataclass
 class Result:
-    """The mosaic: ``image`` holds ``shape`` float32 pixels; ``sites`` is its site layout."""
+    """The mosaic: ``image`` holds ``shape`` pixels in the job's ``format``; ``sites`` is its
+    site layout."""
 
     image: bytes | bytearray
     shape: tuple[int, int, int]
     sites: dict[str, Any] = field(default_factory=dict)
+    format: str = "f32"
 
 
 # --- frames ---------------------------------------------------------------------------------
@@ -180,16 +186,24 @@ def read_frame(stream: IO[bytes]) -> tuple[dict[str, Any], list[bytearray]]:
 # --- the job itself (engine side: imports numpy) --------------------------------------------
 
 
-def _pixels(data, shape, what: str):
+#: Bytes per value of each pixel format of the contract.
+FORMATS = {"f32": 4, "u8": 1}
+
+
+def _pixels(data, shape, what: str, format: str = "f32"):
     import numpy as np
 
     from ._pixels import ImageError
 
+    if format not in FORMATS:
+        raise ImageError(f"the {what} has pixel format {format!r}; expected f32 or u8")
     shape = tuple(int(n) for n in shape)
-    expected = 4 * math.prod(shape)
+    expected = FORMATS[format] * math.prod(shape)
     size = memoryview(data).nbytes
     if size != expected:
         raise ImageError(f"the {what} has {size} bytes; shape {shape} needs {expected}")
+    if format == "u8":
+        return (np.frombuffer(data, np.uint8).reshape(shape) / np.float32(255.0)).astype(np.float32)
     return np.frombuffer(data, np.float32).reshape(shape)
 
 
@@ -206,10 +220,10 @@ def run_job(job: Job, progress: Progress | None = None) -> Result:
     from ._progress import Reporter
     from ._schema import Params
 
-    image = _pixels(job.image, job.shape, "image")
+    image = _pixels(job.image, job.shape, "image", job.format)
     density = None
     if job.density is not None:
-        density = _pixels(job.density, job.shape[:2], "density map")
+        density = _pixels(job.density, job.shape[:2], "density map", job.format)
     pattern = None
     if job.sites is not None:
         pattern = Pattern.from_dict(job.sites)
@@ -240,7 +254,9 @@ def run_job(job: Job, progress: Progress | None = None) -> Result:
         except OSError as e:
             raise SaveError(f"cannot save the sites to {job.save_sites}: {e.strerror}") from None
     shape = mosaic.shape if mosaic.ndim == 3 else (*mosaic.shape, 1)
-    return Result(mosaic.tobytes(), tuple(int(n) for n in shape), pattern.to_dict())
+    if job.format == "u8":
+        mosaic = np.rint(np.clip(mosaic, 0.0, 1.0) * 255.0).astype(np.uint8)
+    return Result(mosaic.tobytes(), tuple(int(n) for n in shape), pattern.to_dict(), job.format)
 
 
 def as_engine_error(error: Exception) -> EngineError:
@@ -362,12 +378,14 @@ def _serve_job(header, payloads, cancel: threading.Event, stdout) -> tuple[dict,
             density=payloads[1] if header.get("density") else None,
             sites=header.get("sites"),
             save_sites=header.get("save_sites"),
+            format=header["image"].get("format", "f32"),
         )
         result = run_job(job, progress)
     except Exception as e:  # every failure becomes one error frame
         error = as_engine_error(e)
         return {"event": "error", "kind": error.kind, "message": str(error)}, []
-    reply = {"event": "result", "image": {"shape": list(result.shape)}, "sites": result.sites}
+    image = {"shape": list(result.shape), "format": result.format}
+    reply = {"event": "result", "image": image, "sites": result.sites}
     return reply, [result.image]
 
 
@@ -515,7 +533,8 @@ class EngineProcess:
                         write_frame(self.process.stdin, {"op": "cancel"})
             elif event == "result":
                 shape = tuple(int(n) for n in header["image"]["shape"])
-                return Result(data[0], shape, header.get("sites") or {})
+                format = header["image"].get("format", "f32")
+                return Result(data[0], shape, header.get("sites") or {}, format)
             elif event == "error":
                 raise EngineError(str(header.get("kind")), str(header.get("message")))
             else:
