@@ -51,7 +51,8 @@ class Param:
     ``minimum``/``maximum`` are the hard range (validation); ``soft_minimum``/``soft_maximum``
     only bound sliders.  ``kind`` is one of ``int``, ``float``, ``bool``, ``choice``, ``color``.
     ``group`` says which stage reads it: ``pattern`` (sections 3-4), ``effects`` (section 5),
-    ``animation`` (section 6) or ``run``.
+    ``animation`` (section 6) or ``run``.  ``advanced`` marks the engine's tuning (iteration
+    counts, tolerances, backend, seed): hosts show those apart, after the artistic options.
     """
 
     name: str
@@ -66,6 +67,7 @@ class Param:
     unit: str = ""
     choices: tuple[Choice, ...] = ()
     group: str = "pattern"
+    advanced: bool = False
 
     @property
     def nicks(self) -> tuple[str, ...]:
@@ -236,6 +238,7 @@ SCHEMA: tuple[Param, ...] = (
         maximum=1000,
         soft_minimum=0,
         soft_maximum=100,
+        advanced=True,
     ),
     param(
         "global_tolerance",
@@ -247,6 +250,7 @@ SCHEMA: tuple[Param, ...] = (
         maximum=1.0,
         soft_minimum=0.0,
         soft_maximum=0.05,
+        advanced=True,
     ),
     param(
         "local_sweeps",
@@ -259,6 +263,7 @@ SCHEMA: tuple[Param, ...] = (
         maximum=1000,
         soft_minimum=0,
         soft_maximum=100,
+        advanced=True,
     ),
     param(
         "local_tolerance",
@@ -270,6 +275,7 @@ SCHEMA: tuple[Param, ...] = (
         maximum=1.0,
         soft_minimum=0.0,
         soft_maximum=0.05,
+        advanced=True,
     ),
     param(
         "relocation",
@@ -283,6 +289,7 @@ SCHEMA: tuple[Param, ...] = (
         maximum=50,
         soft_minimum=0,
         soft_maximum=10,
+        advanced=True,
     ),
     param(
         "seed",
@@ -295,6 +302,7 @@ SCHEMA: tuple[Param, ...] = (
         soft_minimum=0,
         soft_maximum=9999,
         group="run",
+        advanced=True,
     ),
     param(
         "backend",
@@ -309,6 +317,7 @@ SCHEMA: tuple[Param, ...] = (
             Choice("gl", "GPU (OpenGL)", "OpenGL 4.5 through moderngl; an error without it."),
         ),
         group="run",
+        advanced=True,
     ),
     # --- effects (section 5) -------------------------------------------------------------
     param(

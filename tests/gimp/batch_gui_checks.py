@@ -249,5 +249,219 @@ def check_refine_dialog_and_undo():
     return f"refine dialog OK'd ({cells} cells), one Ctrl+Z took the refine back"
 
 
+# --- the live preview ------------------------------------------------------------------
+
+LOG = os.environ.get("VITRAIL_PREVIEW_LOG", "")
+PW, PH = 240, 180  # a photo large enough that the preview shows a reduced copy
+
+
+def preview_image():
+    rng = np.random.default_rng(11)
+    y, x = np.mgrid[0:PH, 0:PW]
+    rgb = np.stack([x / PW, y / PH, 0.5 + 0.4 * np.sin(x / 9.0)], axis=2)
+    rgb = np.clip(rgb + rng.normal(0, 0.03, (PH, PW, 3)), 0, 1).astype(np.float32)
+    image = Gimp.Image.new(PW, PH, Gimp.ImageBaseType.RGB)
+    layer = Gimp.Layer.new(
+        image, "photo", PW, PH, Gimp.ImageType.RGB_IMAGE, 100.0, Gimp.LayerMode.NORMAL
+    )
+    image.insert_layer(layer, None, 0)
+    buf = layer.get_buffer()
+    buf.set(Gegl.Rectangle.new(0, 0, PW, PH), "R'G'B' float", rgb.tobytes())
+    buf.flush()
+    display = Gimp.Display.new(image)
+    Gimp.displays_flush()
+    return image, layer, display, pixels_of(layer)
+
+
+def mnemonic(argument):
+    """The key that focuses ``argument``'s widget in the filter's dialog, as the plug-in
+    gives it (keyboard mnemonics in the dialog's order)."""
+    from vitrail_gimp import arguments, layout
+
+    args = arguments.engine_arguments(vitrail.SCHEMA) + arguments.HOST_ARGUMENTS
+    order = layout.mnemonic_order(args)
+    rank = {n: i for i, n in enumerate(order)}
+    ordered = sorted(args, key=lambda a: rank.get(a.name, len(rank)))
+    labels = arguments.with_mnemonics([a.label for a in ordered])
+    label = labels[[a.name for a in ordered].index(argument)]
+    return label[label.index("_") + 1].lower()
+
+
+def records():
+    """The previews the dialog drew, oldest first: (record, source, mosaic)."""
+    found = []
+    for name in sorted(os.listdir(LOG)):
+        if name.endswith(".json"):
+            stem = os.path.join(LOG, name[: -len(".json")])
+            with open(stem + ".json") as f:
+                record = json.load(f)
+            with open(stem + ".source", "rb") as f:
+                source = f.read()
+            with open(stem + ".mosaic", "rb") as f:
+                mosaic = f.read()
+            found.append((record, source, mosaic))
+    return found
+
+
+def clear_records():
+    for name in os.listdir(LOG):
+        os.remove(os.path.join(LOG, name))
+
+
+def wait_for_record(cell_size):
+    """Shell: wait until a preview optimised for Cell size ``cell_size`` was drawn."""
+    return (
+        f"for i in $(seq 600); do grep -l '\"cell_size_asked\": {cell_size}' {LOG}/*.json "
+        '2>/dev/null | xargs -r grep -l \'"kind": "optimised"\' | grep -q . && break; '
+        "sleep 0.1; done; "
+    )
+
+
+def set_cell_size(value):
+    """Shell: focus Cell size by its mnemonic, type ``value``, leave the field."""
+    key = mnemonic("cell-size")
+    typed = f"xdotool type {value}; xdotool key Tab; "
+    return f"xdotool key alt+{key}; sleep 0.3; xdotool key ctrl+a; " + typed
+
+
+def in_dialog(steps, shot=None):
+    """The shell script that does ``steps`` in the filter's dialog (``$w`` is its window),
+    then photographs it into ``shot`` if given."""
+    photograph = ""
+    if shot:
+        photograph = "eval $(xdotool getwindowgeometry --shell $w); "
+        photograph += f"python3 {OUT}/shot.py $X $Y $WIDTH $HEIGHT {shot}; "
+    with open(os.path.join(OUT, "shot.py"), "w") as f:
+        f.write(SHOT)
+    script = (
+        "w=$(timeout 60 xdotool search --sync --onlyvisible --name '^Stained Glass' "
+        "| head -n 1) || exit 3; xdotool mousemove 1279 1023; xdotool windowfocus --sync $w; "
+        + steps
+        + photograph
+        + "sleep 0.5; exit 0"
+    )
+    return script
+
+
+def run_steps(image, layer, script):
+    clicker = subprocess.Popen(
+        ["sh", "-c", script], stderr=subprocess.DEVNULL, start_new_session=True
+    )
+    try:
+        return run(image, [layer], Gimp.RunMode.INTERACTIVE)
+    finally:
+        try:
+            clicker.wait(timeout=120)
+        except subprocess.TimeoutExpired:
+            os.killpg(clicker.pid, signal.SIGTERM)
+            clicker.wait(timeout=10)
+
+
+def expected_preview(record, source, cell_size):
+    """The engine's mosaic of the preview's 8-bit copy, with the options scaled as the test
+    works them out: lengths in pixels times the copy's scale, nothing else changed."""
+    from vitrail import process
+
+    h, w, c = record["shape"]
+    scale = w / record["area"][2]
+    params = vitrail.Params(
+        cell_size=max(cell_size * scale, 2.0), lead_width=2.0 * scale, lead_contrast=3.0 * scale
+    )
+    job = process.Job("mosaic", source, (h, w, c), params.to_dict(), format="u8")
+    return params, process.run_job(job)
+
+
+@check
+def check_preview():
+    """The dialog opens with a live preview of a reduced copy; changing Cell size redraws
+    it with the engine's exact result for that copy; the main loop keeps ticking while the
+    engine runs; Preview off stops the updates; Cancel leaves the image bit for bit."""
+    if not LOG:
+        raise AssertionError("VITRAIL_PREVIEW_LOG is not set")
+    clear_records()
+    image, layer, display, before = preview_image()
+    shot = os.path.join(OUT, "gimp-dialog-preview.png")
+    script = in_dialog(
+        wait_for_record(20.0)
+        + set_cell_size(14)
+        + wait_for_record(14.0)
+        + "eval $(xdotool getwindowgeometry --shell $w); "
+        + f"python3 {OUT}/shot.py $X $Y $WIDTH $HEIGHT {shot}; "
+        + "xdotool key alt+p; sleep 0.5; "
+        + set_cell_size(9)
+        + "sleep 4; xdotool key Escape; "
+    )
+    status, message = run_steps(image, layer, script)
+    if status != "cancel":
+        raise AssertionError(f"Escape gave {status}: {message}")
+    if not np.array_equal(pixels_of(layer), before) or len(image.get_layers()) != 1:
+        raise AssertionError("Cancel after a preview changed the image")
+    drawn = records()
+    if not drawn:
+        raise AssertionError("no preview was drawn")
+    first = drawn[0][0]
+    if first["scale"] >= 1.0 or "reduced copy" not in first["caption"]:
+        raise AssertionError(f"the first preview is not a reduced copy: {first['caption']}")
+    after = [d for d in drawn if d[0]["cell_size_asked"] == 14.0 and d[0]["kind"] == "optimised"]
+    if not after:
+        raise AssertionError(f"no optimised preview for Cell size 14 among {len(drawn)}")
+    record, source, mosaic = after[-1]
+    params, want = expected_preview(record, source, 14.0)
+    if vitrail.Params(**record["params"]) != params:
+        raise AssertionError(f"the preview scaled the options as {record['params']}")
+    if bytes(want.image) != mosaic:
+        got = np.frombuffer(mosaic, np.uint8).astype(int)
+        diff = np.abs(got - np.frombuffer(want.image, np.uint8)).max()
+        raise AssertionError(f"the preview differs from the engine's result by up to {diff}")
+    if any(d[0]["cell_size_asked"] == 9.0 for d in drawn):
+        raise AssertionError("a preview was drawn after Preview was switched off")
+    slowest = max((d[0] for d in drawn), key=lambda r: r["engine_seconds"])
+    ticks = slowest["main_loop_ticks"]
+    if slowest["engine_seconds"] > 0.2 and (
+        ticks < slowest["engine_seconds"] / 0.02 / 4 or slowest["longest_main_loop_gap"] > 1.0
+    ):
+        raise AssertionError(f"the main loop stalled while the engine ran: {slowest}")
+    display.delete()
+    return (
+        f"{len(drawn)} previews at 1:{1 / record['scale']:.2f}; Cell size 14 drawn as "
+        f"the engine gives it; {ticks} main-loop ticks during the slowest job "
+        f"({slowest['engine_seconds']:.2f} s, longest gap "
+        f"{slowest['longest_main_loop_gap']:.3f} s); "
+        "nothing drawn with Preview off; Cancel left the image as it was"
+    )
+
+
+@check
+def check_preview_then_ok():
+    """OK after a preview gives exactly the pixels of a run without the dialog, with the
+    same options and the same selection."""
+    clear_records()
+    image, layer, display, before = preview_image()
+    image.select_rectangle(Gimp.ChannelOps.REPLACE, 30, 20, 150, 120)
+    script = in_dialog(
+        wait_for_record(20.0) + set_cell_size(16) + wait_for_record(16.0) + "xdotool key Return; "
+    )
+    status, message = run_steps(image, layer, script)
+    if status != "success":
+        raise AssertionError(f"OK gave {status}: {message}")
+    got = pixels_of(layer)
+    record = [d[0] for d in records() if d[0]["cell_size_asked"] == 16.0][-1]
+    if not record["masked"] or record["area"][2] > 150:
+        raise AssertionError(f"the preview did not follow the selection: {record['area']}")
+    again = image.duplicate()
+    fresh = again.get_layers()[0]
+    buf = fresh.get_buffer()
+    buf.set(Gegl.Rectangle.new(0, 0, PW, PH), "R'G'B' float", before.tobytes())
+    buf.flush()
+    status, message = run(again, [fresh], Gimp.RunMode.NONINTERACTIVE, **{"cell-size": 16.0})
+    if status != "success":
+        raise AssertionError(f"the run without the dialog gave {status}: {message}")
+    diff = float(np.abs(pixels_of(fresh) - got).max())
+    if diff != 0.0:
+        raise AssertionError(f"OK after a preview differs from a plain run by {diff}")
+    display.delete()
+    return "OK after the preview = the same options without the dialog, bit for bit"
+
+
 with open(os.path.join(OUT, "results.json"), "w") as f:
     json.dump({"results": results}, f, indent=1)

@@ -49,6 +49,7 @@ class Argument:
     choices: tuple[tuple[str, str, str], ...] = ()
     group: str = "pattern"
     engine_name: str = ""
+    advanced: bool = False
 
 
 def argument_name(param_name: str) -> str:
@@ -75,6 +76,7 @@ def engine_arguments(schema) -> tuple[Argument, ...]:
                 choices=tuple((c.nick, c.label, c.help) for c in p.choices),
                 group=p.group,
                 engine_name=p.name,
+                advanced=p.advanced,
             )
         )
     return tuple(args)
@@ -119,14 +121,14 @@ HOST_ARGUMENTS: tuple[Argument, ...] = (
             ),
             ("channel", "A channel", "Cells are smaller where the chosen channel is white."),
         ),
-        group="output",
+        group="pattern",
     ),
     Argument(
         "density-channel",
         "channel",
         "Density channel",
         "The channel used when Smaller cells from is A channel.",
-        group="output",
+        group="pattern",
     ),
     Argument(
         "sites-path",
@@ -200,10 +202,16 @@ def host_values(arguments, get) -> dict[str, Any]:
 # --- talking to GIMP (only from here down) ---------------------------------------------
 
 
-def with_mnemonics(labels):
+#: Mnemonics the dialog itself uses: _Preview (the preview's check box), Pr_eset, _Help,
+#: _Reset, _Cancel, _OK.
+DIALOG_MNEMONICS = "pehrcosl"
+
+
+def with_mnemonics(labels, reserved=DIALOG_MNEMONICS):
     """Labels with a keyboard mnemonic each ("Cell size" -> "_Cell size"), as GIMP's dialogs
-    expect: the first letter of a word not yet taken, else the first free letter, else none."""
-    taken: set[str] = set()
+    expect: the first letter of a word not yet taken (nor ``reserved`` by the dialog's own
+    buttons), else the first free letter, else none."""
+    taken: set[str] = set(reserved)
     out = []
     for label in labels:
         words = [
@@ -219,8 +227,9 @@ def with_mnemonics(labels):
     return out
 
 
-def declare(procedure, arguments) -> None:
-    """Add ``arguments`` to a ``Gimp.Procedure``."""
+def declare(procedure, arguments, first=()) -> None:
+    """Add ``arguments`` to a ``Gimp.Procedure``.  Mnemonics go to the arguments named in
+    ``first`` (the dialog's order) before the others."""
     import gi
 
     gi.require_version("Gimp", "3.0")
@@ -232,7 +241,12 @@ def declare(procedure, arguments) -> None:
     # in them (babl_fatal "you must call babl_init first" otherwise).
     Gegl.init(None)
     flags = GObject.ParamFlags.READWRITE
-    labels = with_mnemonics([a.label for a in arguments])
+    rank = {name: i for i, name in enumerate(first)}
+    order = sorted(range(len(arguments)), key=lambda i: rank.get(arguments[i].name, len(rank)))
+    marked = with_mnemonics([arguments[i].label for i in order])
+    labels = [""] * len(arguments)
+    for i, label in zip(order, marked, strict=True):
+        labels[i] = label
     for a, label in zip(arguments, labels, strict=True):
         a = replace(a, label=label)
         if a.kind == "int":
