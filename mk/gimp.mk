@@ -18,7 +18,7 @@ VITRAIL_CACHE ?= /var/cache/vitrail
 VITRAIL_GIMP_ROOT ?= $(VITRAIL_CACHE)/gimp-root
 VITRAIL_GIMP32_ROOT ?= $(VITRAIL_CACHE)/gimp32-root
 
-.PHONY: gimp-plugin install-gimp gimp-root gimp-root-3.2 test-gimp bench-gimp
+.PHONY: gimp-plugin install-gimp gimp-root gimp-root-3.2 test-gimp bench-gimp gimp-screenshots
 
 gimp-plugin:
 	$(PY) packaging/gimp/build.py
@@ -46,3 +46,9 @@ test-gimp: gimp-root gimp-root-3.2 $(STAMP)
 bench-gimp: gimp-root gimp-root-3.2 $(STAMP)
 	VITRAIL_GIMP_ROOT=$(VITRAIL_GIMP_ROOT) VITRAIL_GIMP32_ROOT=$(VITRAIL_GIMP32_ROOT) \
 		$(VENV)/bin/python bench/bench_gimp.py
+
+## make gimp-screenshots: the dialogs photographed by the GUI tests in real GIMP 3.0
+## (docs/images/gimp-dialog.png, gimp-dialog-preview.png, used by the README).
+gimp-screenshots: gimp-root $(STAMP)
+	VITRAIL_GIMP_ROOT=$(VITRAIL_GIMP_ROOT) VITRAIL_SCREENSHOTS=$(CURDIR)/docs/images \
+		$(VENV)/bin/python -m pytest -q tests/gimp/test_gimp.py -k gui

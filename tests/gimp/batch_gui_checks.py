@@ -252,7 +252,7 @@ def check_refine_dialog_and_undo():
 # --- the live preview ------------------------------------------------------------------
 
 LOG = os.environ.get("VITRAIL_PREVIEW_LOG", "")
-PW, PH = 240, 180  # a photo large enough that the preview shows a reduced copy
+PW, PH = 720, 540  # larger than the preview, which shows a reduced copy
 
 
 def preview_image():
@@ -288,7 +288,7 @@ def mnemonic(argument):
 
 
 def records():
-    """The previews the dialog drew, oldest first: (record, source, mosaic)."""
+    """The previews the dialog drew, oldest first: (record, source, mosaic, when)."""
     found = []
     for name in sorted(os.listdir(LOG)):
         if name.endswith(".json"):
@@ -299,11 +299,12 @@ def records():
                 source = f.read()
             with open(stem + ".mosaic", "rb") as f:
                 mosaic = f.read()
-            found.append((record, source, mosaic))
+            found.append((record, source, mosaic, os.path.getmtime(stem + ".json")))
     return found
 
 
 def clear_records():
+    os.makedirs(LOG, exist_ok=True)
     for name in os.listdir(LOG):
         os.remove(os.path.join(LOG, name))
 
@@ -389,7 +390,10 @@ def check_preview():
         + f"python3 {OUT}/shot.py $X $Y $WIDTH $HEIGHT {shot}; "
         + "xdotool key alt+p; sleep 0.5; "
         + set_cell_size(9)
-        + "sleep 4; xdotool key Escape; "
+        # Preview on again before Cancel (GIMP remembers the check box for next time);
+        # the marker's time splits what was drawn while it was off from what came after.
+        + f"sleep 4; touch {LOG}/preview-on-again; xdotool key alt+p; sleep 0.5; "
+        + "xdotool key Escape; "
     )
     status, message = run_steps(image, layer, script)
     if status != "cancel":
@@ -405,7 +409,7 @@ def check_preview():
     after = [d for d in drawn if d[0]["cell_size_asked"] == 14.0 and d[0]["kind"] == "optimised"]
     if not after:
         raise AssertionError(f"no optimised preview for Cell size 14 among {len(drawn)}")
-    record, source, mosaic = after[-1]
+    record, source, mosaic, _ = after[-1]
     params, want = expected_preview(record, source, 14.0)
     if vitrail.Params(**record["params"]) != params:
         raise AssertionError(f"the preview scaled the options as {record['params']}")
@@ -413,7 +417,8 @@ def check_preview():
         got = np.frombuffer(mosaic, np.uint8).astype(int)
         diff = np.abs(got - np.frombuffer(want.image, np.uint8)).max()
         raise AssertionError(f"the preview differs from the engine's result by up to {diff}")
-    if any(d[0]["cell_size_asked"] == 9.0 for d in drawn):
+    on_again = os.path.getmtime(os.path.join(LOG, "preview-on-again"))
+    if any(d[0]["cell_size_asked"] == 9.0 and d[3] < on_again for d in drawn):
         raise AssertionError("a preview was drawn after Preview was switched off")
     slowest = max((d[0] for d in drawn), key=lambda r: r["engine_seconds"])
     ticks = slowest["main_loop_ticks"]
@@ -437,7 +442,7 @@ def check_preview_then_ok():
     same options and the same selection."""
     clear_records()
     image, layer, display, before = preview_image()
-    image.select_rectangle(Gimp.ChannelOps.REPLACE, 30, 20, 150, 120)
+    image.select_rectangle(Gimp.ChannelOps.REPLACE, 90, 60, 450, 360)
     script = in_dialog(
         wait_for_record(20.0) + set_cell_size(16) + wait_for_record(16.0) + "xdotool key Return; "
     )
@@ -445,8 +450,13 @@ def check_preview_then_ok():
     if status != "success":
         raise AssertionError(f"OK gave {status}: {message}")
     got = pixels_of(layer)
-    record = [d[0] for d in records() if d[0]["cell_size_asked"] == 16.0][-1]
-    if not record["masked"] or record["area"][2] > 150:
+    drawn = [d[0] for d in records()]
+    with_16 = [r for r in drawn if r["cell_size_asked"] == 16.0]
+    if not with_16:
+        seen = [(r["kind"], r["cell_size_asked"]) for r in drawn]
+        raise AssertionError(f"no preview for Cell size 16 was drawn before OK: {seen}")
+    record = with_16[-1]
+    if not record["masked"] or record["area"][2] > 450:
         raise AssertionError(f"the preview did not follow the selection: {record['area']}")
     again = image.duplicate()
     fresh = again.get_layers()[0]

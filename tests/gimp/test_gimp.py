@@ -18,6 +18,7 @@ The engine runs three ways here, as it does for users:
 """
 
 import os
+import shutil
 import signal
 import time
 from pathlib import Path
@@ -54,24 +55,37 @@ CHECKS = [
     "load-sites",
     "progress",
 ]
-GUI_CHECKS = ["undo", "dialog", "refine-dialog-and-undo"]
+GUI_CHECKS = ["undo", "dialog", "refine-dialog-and-undo", "preview", "preview-then-ok"]
 
 
 def _run(script, root=None, profile="profile", install=(), hide=False, env=None, **kw):
     session = gimproot.Session(root or ROOT)
     try:
         session.install(profile, options=install)
-        environment = {"VITRAIL_PROGRESS_LOG": session.inside("out", "progress.log")}
+        environment = {
+            "VITRAIL_PROGRESS_LOG": session.inside("out", "progress.log"),
+            "VITRAIL_PREVIEW_LOG": session.inside("out", "previews"),
+        }
         if hide:
             environment["PYTHONPATH"] = gimproot.hide_numpy(session)
         environment.update(env or {})
         done = session.batch(gimproot.HERE / script, profile=profile, env=environment, **kw)
         found = {r["name"]: r for r in session.results().get("results", [])}
+        _keep_screenshots(session)
     finally:
         session.close()
     if not found:
         pytest.fail(f"GIMP ran no checks (exit {done.returncode}):\n{done.stdout}\n{done.stderr}")
     return done, found
+
+
+def _keep_screenshots(session):
+    """With ``$VITRAIL_SCREENSHOTS`` (``make gimp-screenshots``), keep the pictures of the
+    dialogs the session took, for the README."""
+    keep = os.environ.get("VITRAIL_SCREENSHOTS")
+    if keep:
+        for shot in (session.host_dir / "out").glob("gimp-*.png"):
+            shutil.copy(shot, Path(keep) / shot.name)
 
 
 @pytest.fixture(scope="module")

@@ -147,4 +147,6 @@ def run(procedure, config, args, title, binary, preview_factory=None, presets=Fa
         if preview is not None:
             preview.close()
         dialog.destroy()
+        if preview is not None:
+            preview.release()
     return ok

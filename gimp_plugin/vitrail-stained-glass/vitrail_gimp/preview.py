@@ -61,6 +61,7 @@ _CSS = f"* {{ -GimpPreview-size: {SIZE}; }}".encode()
 class Request:
     """One preview to compute: the 8-bit copy of the area shown and the options for it."""
 
+    key: str  # everything the preview's pixels depend on
     generation: int
     source: bytes
     shape: tuple[int, int, int]
@@ -111,9 +112,12 @@ class LivePreview:
         self.label.set_max_width_chars(40)
         self.label.set_xalign(0.0)
         self.box = Gtk.Box(orientation=Gtk.Orientation.VERTICAL, spacing=6)
+        self.box.set_valign(Gtk.Align.START)
         self.box.pack_start(self.widget, False, False, 0)
         self.box.pack_start(self.label, False, False, 0)
         self.generation = 0
+        self.wanted: str | None = None  # the key of the preview asked for last
+        self.shown: tuple | None = None  # (request, result) drawn last
         self.changed_at = time.monotonic()
         self.closed = False
         self.cond = threading.Condition()
@@ -153,6 +157,7 @@ class LivePreview:
         """An option changed: the preview is out of date (GimpPreview debounces)."""
         self.changed_at = time.monotonic()
         self.generation += 1  # a job still running for the old options is cancelled
+        self.wanted = None
         if self.widget.get_update():
             self.label.set_text("Preview: waiting for the changes to stop…")
         self.widget.invalidate()
@@ -160,15 +165,26 @@ class LivePreview:
     def _update_toggled(self, *_args) -> None:
         if not self.widget.get_update():
             self.generation += 1  # Preview off: drop what runs, show the image itself
+            self.wanted = None
             self.label.set_text("Preview is off.")
 
     def _invalidated(self, *_args) -> None:
-        self.generation += 1
         try:
             request = self._request()
         except Exception as e:  # an option the engine refuses: say it where the preview is
+            self.generation += 1
+            self.wanted = None
             self.label.set_text(f"No preview: {e}")
             return
+        if request.key == self.wanted:
+            # Nothing changed (GimpPreview also invalidates when it is resized): draw the
+            # last result again, or let the job that makes it finish.
+            if self.shown is not None and self.shown[0].key == request.key:
+                self._draw(*self.shown)
+            return
+        self.generation += 1
+        request.generation = self.generation
+        self.wanted = request.key
         with self.cond:
             self.pending = request
             self.cond.notify()
@@ -209,7 +225,9 @@ class LivePreview:
         key = json.dumps(
             [x, y, shown_w, shown_h, width, height, host["density_source"], cells], sort_keys=True
         )
+        effects_values = {k: v for k, v in scaled.to_dict().items() if k in effects}
         return Request(
+            key=key + json.dumps(effects_values, sort_keys=True),
             generation=self.generation,
             source=source,
             shape=(height, width, bpp),
@@ -227,6 +245,15 @@ class LivePreview:
     def _show(self, request: Request, kind: str, result, timing: dict) -> bool:
         if self.closed or request.generation != self.generation or not self.widget.get_update():
             return False
+        self._draw(request, result)
+        if kind != "first":
+            self.shown = (request, result)
+        latency = time.monotonic() - request.changed_at
+        self.label.set_text(_caption(request, kind))
+        self._record(request, kind, result, latency, timing)
+        return False
+
+    def _draw(self, request: Request, result) -> None:
         height, width, bpp = request.shape
         if request.masked:
             self.widget.draw_buffer(result.image, width * bpp)
@@ -234,10 +261,6 @@ class LivePreview:
             self.widget.get_area().draw(
                 0, 0, width, height, self.drawable.type(), result.image, width * bpp
             )
-        latency = time.monotonic() - request.changed_at
-        self.label.set_text(_caption(request, kind))
-        self._record(request, kind, result, latency, timing)
-        return False
 
     def _failed(self, request: Request, message: str) -> bool:
         if not self.closed and request.generation == self.generation:
@@ -253,6 +276,12 @@ class LivePreview:
         self.thread.join(timeout=30)
         self.ticks.stop()
         self.engine.close()
+
+    def release(self) -> None:
+        """Drop the widgets once the dialog is destroyed, while the plug-in still runs (the
+        zoom preview saves its Preview check box through GIMP when it is finalised)."""
+        self.widget = self.model = self.box = self.label = None
+        self.shown = None
 
     # -- the worker thread's side ------------------------------------------------------------
 
@@ -322,6 +351,7 @@ class LivePreview:
         if not self.log:
             return
         self.drawn += 1
+        os.makedirs(self.log, exist_ok=True)
         stem = os.path.join(self.log, f"preview-{self.drawn:03d}")
         with open(stem + ".source", "wb") as f:
             f.write(request.source)
