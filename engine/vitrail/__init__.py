@@ -1,13 +1,16 @@
 """vitrail: Voronoi stained-glass mosaics (Dobashi et al., "A Method for Creating Mosaic
 Images Using Voronoi Diagrams").
 
-The public API is small::
+The public API is small:
 
-    import vitrail
-    params = vitrail.Params(cell_size=16)
-    pattern = vitrail.optimize(image, params)          # sections 3-4
-    out = vitrail.render(pattern, params, like=image)  # section 5 (same dtype/layout)
-    out = vitrail.stained_glass(image, params)         # both at once
+>>> import numpy as np, vitrail
+>>> image = np.zeros((32, 32, 3), np.uint8); image[:, 16:] = 255  # any (H, W[, C]) image
+>>> params = vitrail.Params(cell_size=8)
+>>> pattern = vitrail.optimize(image, params)          # sections 3-4
+>>> out = vitrail.render(pattern, params, like=image)  # section 5 (same dtype/layout)
+>>> out.shape, out.dtype
+((32, 32, 3), dtype('uint8'))
+>>> out = vitrail.stained_glass(image, params)         # both at once
 
 This package never imports a host API (GIMP's ``gi`` or Blender's ``bpy``); hosts call it
 and it calls back only through the ``progress`` callback it is given.
@@ -23,7 +26,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-__version__ = "0.1.0"
+from ._version import __version__ as __version__  # the one source (pyproject reads it)
 
 # Public name -> the private module that defines it.
 _EXPORTS = {

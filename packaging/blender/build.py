@@ -32,6 +32,7 @@ import importlib.util
 import json
 import os
 import re
+import runpy
 import shutil
 import subprocess
 import sys
@@ -71,11 +72,9 @@ WHEEL_SUFFIX = {
 
 
 def engine_version() -> str:
-    text = (ENGINE / "__init__.py").read_text()
-    match = re.search(r'^__version__ = "([^"]+)"', text, re.M)
-    if not match:
-        raise SystemExit("engine/vitrail/__init__.py has no __version__")
-    return match.group(1)
+    """The version, from the package's one source (``vitrail/_version.py``, also read by
+    setuptools)."""
+    return runpy.run_path(str(REPO / "engine" / "vitrail" / "_version.py"))["__version__"]
 
 
 def bpy_scripts() -> Path:

@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import runpy
 import shutil
 import stat
 import subprocess
@@ -74,9 +75,9 @@ PIP_PLATFORMS = {
 
 
 def engine_version() -> str:
-    text = (REPO / "engine" / "vitrail" / "__init__.py").read_text()
-    m = re.search(r'^__version__ = "([^"]+)"', text, re.M)
-    return m.group(1) if m else "0"
+    """The version, from the package's one source (``vitrail/_version.py``, also read by
+    setuptools)."""
+    return runpy.run_path(str(REPO / "engine" / "vitrail" / "_version.py"))["__version__"]
 
 
 def fetch_wheels(cache: Path, tag: str) -> list[Path]:

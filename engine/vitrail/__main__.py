@@ -1,0 +1,9 @@
+"""``python -m vitrail``: the command line, for a Python that has vitrail but no ``vitrail``
+script on its PATH (GIMP's or Blender's Python, a venv that is not activated)."""
+
+import sys
+
+from .cli import main
+
+if __name__ == "__main__":
+    sys.exit(main())
