@@ -6,7 +6,8 @@ PYTHON := $(BIN)/python
 # Kept for the host-adapter fragments in mk/ (they expect VENV and PY).
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: all venv gl-deps demo test test-fast test-oldest bench lint format clean
+.PHONY: all venv gl-deps demo test test-fast test-oldest bench lint format clean docs \
+	sdist-check
 
 all: test
 
@@ -39,8 +40,9 @@ gl-deps:
 
 ## make test: install every test dependency, then run every test: the main suite, the
 ## engine on the oldest numpy/scipy, the GIMP filter in real GIMP 3 and the Blender
-## extension in headless Blender (the last two fetch GIMP 3 and bpy once, then reuse them).
-test: test-fast test-oldest test-gimp test-blender
+## extension in headless Blender (the last two fetch GIMP 3 and bpy once, then reuse them),
+## the API reference (warnings are errors) and the sdist as a packager unpacks and tests it.
+test: test-fast test-oldest test-gimp test-blender docs sdist-check
 
 ## make test-fast: the main suite only (engine, CLI, effects, animation, GL on llvmpipe).
 test-fast: venv gl-deps
@@ -55,13 +57,30 @@ bench: venv
 	$(PYTHON) bench/bench_effects.py
 	$(PYTHON) bench/bench_gpu.py --quick
 
+## make docs: the API reference from the numpydoc docstrings (Sphinx autodoc + napoleon) in
+## build/docs/; any warning fails the build.
+DOCS_STAMP := $(VENV)/.docs-stamp
+$(DOCS_STAMP): $(STAMP)
+	$(BIN)/pip install -q -e '.[dev,docs]'
+	touch $@
+
+docs: $(DOCS_STAMP)
+	$(BIN)/sphinx-build -W --keep-going -q -b html docs build/docs
+	@echo "API reference: build/docs/index.html"
+
+## make sdist-check: build the sdist and the wheel from it, check what they hold, unpack the
+## sdist in a temporary folder, install it into a fresh venv and run its tests there
+## (all must collect; packaging/check_sdist.py lists the fast subset that runs).
+sdist-check: venv
+	$(PYTHON) packaging/check_sdist.py
+
 lint: venv
-	$(BIN)/ruff check engine tests bench gimp_plugin blender_addon packaging
-	$(BIN)/ruff format --check engine tests bench gimp_plugin blender_addon packaging
+	$(BIN)/ruff check engine tests bench gimp_plugin blender_addon packaging docs/conf.py
+	$(BIN)/ruff format --check engine tests bench gimp_plugin blender_addon packaging docs/conf.py
 
 format: venv
-	$(BIN)/ruff format engine tests bench gimp_plugin blender_addon packaging
-	$(BIN)/ruff check --fix engine tests bench gimp_plugin blender_addon packaging
+	$(BIN)/ruff format engine tests bench gimp_plugin blender_addon packaging docs/conf.py
+	$(BIN)/ruff check --fix engine tests bench gimp_plugin blender_addon packaging docs/conf.py
 
 clean:
 	rm -rf $(VENV) build dist engine/*.egg-info .pytest_cache bench/out
