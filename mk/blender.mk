@@ -36,6 +36,6 @@ test-blender: blender-zip
 bench-blender: blender-zip
 	$(BLENDER_BIN)/python tests/blender/bench_operator.py $(BLENDER_BUILD)/vitrail-*-linux_x64.zip --size 4096
 
-## make blender-docs-picture: render docs/img/blender.png (a Cycles scene, plain and stained).
+## make blender-docs-picture: render docs/images/blender.png (a Cycles scene, plain and stained).
 blender-docs-picture: blender-zip
-	$(BLENDER_BIN)/python tests/blender/make_docs_picture.py $(BLENDER_BUILD)/vitrail-*-linux_x64.zip docs/img/blender.png
+	$(BLENDER_BIN)/python tests/blender/make_docs_picture.py $(BLENDER_BUILD)/vitrail-*-linux_x64.zip docs/images/blender.png

@@ -1,6 +1,6 @@
-"""Render README.md's Blender picture (docs/img/blender.png) in headless Blender.
+"""Render README.md's Blender picture (docs/images/blender.png) in headless Blender.
 
-    python tests/blender/make_docs_picture.py ZIP docs/img/blender.png
+    python tests/blender/make_docs_picture.py ZIP docs/images/blender.png
 
 A small Cycles scene (Suzanne on a floor, two lights) rendered twice: as Cycles wrote it,
 and with "Stained glass the render" on; the picture puts the two side by side.
