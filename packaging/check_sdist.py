@@ -66,6 +66,7 @@ WHEEL_MUST_HOLD = (
 )
 FAST_TESTS = (
     "tests/test_packaging.py",
+    "tests/test_doctests.py",
     "tests/test_host_neutral.py",
     "tests/test_schema.py",
     "tests/test_pixels.py",
@@ -130,8 +131,9 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"the tests would import vitrail from {where}, not the venv")
 
         pytest = [str(python), "-m", "pytest", "-p", "no:cacheprovider"]
-        collected = subprocess.run([*pytest, "--collect-only", "-q"], cwd=source,
-                                   capture_output=True, text=True)  # fmt: skip
+        # addopts cleared: one -q, so pytest ends with "N tests collected ...".
+        collected = subprocess.run([*pytest, "-o", "addopts=", "--collect-only", "-q"],
+                                   cwd=source, capture_output=True, text=True)  # fmt: skip
         tail = collected.stdout.strip().splitlines()[-1:] or ["(nothing)"]
         print("collected from the unpacked sdist:", tail[0])
         if collected.returncode != 0:

@@ -108,3 +108,14 @@ def test_the_api_reference_lists_every_public_name():
         pytest.skip("docs/ is not beside these tests")
     listed = set(re.findall(r"^\.\. \w+:: vitrail\.(\w+)\s*$", api.read_text(), re.M))
     assert listed - {"process"} == set(vitrail.__all__)
+
+
+def test_the_long_description_links_absolutely():
+    # README.md is the package index's page, where a relative link or picture breaks.
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    targets = re.findall(r"\]\(([^)\s]+)", readme)
+    assert targets, "README.md has no links"
+    relative = [t for t in targets if not t.startswith("https://")]
+    assert relative == []
+    first_screen = "\n".join(readme.splitlines()[:12])
+    assert "![" in first_screen and "pip install vitrail" in first_screen
