@@ -126,6 +126,54 @@ def test_quantise_palette():
         quantise_palette(few, 0)
 
 
+def _hand_assigned_kmeans(colors, size, weights, seed, iterations=50):
+    """The palette's k-means as it was before scipy's vq did the assignment: every distance
+    at once by broadcasting.  The oracle for the test below."""
+    from vitrail._svg import _kmeans_pp
+
+    unique, inverse = np.unique(colors, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    uw = np.bincount(inverse, weights, len(unique))
+    centres = _kmeans_pp(unique, uw, size, np.random.default_rng(seed))
+    label = np.zeros(len(unique), np.int64)
+    for it in range(iterations):
+        d2 = ((unique[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2)
+        new = np.argmin(d2, axis=1)
+        if it > 0 and np.array_equal(new, label):
+            break
+        label = new
+        mass = np.bincount(label, uw, size)
+        for c in range(colors.shape[1]):
+            total = np.bincount(label, uw * unique[:, c], size)
+            centres[:, c] = np.where(mass > 0, total / np.where(mass > 0, mass, 1), 0)
+        empty = mass <= 0
+        if empty.any():
+            far = np.argsort(-d2[np.arange(len(unique)), label])[: int(empty.sum())]
+            centres[empty] = unique[far]
+    return centres[label][inverse]
+
+
+def _weighted_error(colors, weights, quantised):
+    return float((weights * ((colors - quantised) ** 2).sum(axis=1)).sum())
+
+
+@pytest.mark.parametrize(
+    ("n", "size", "channels", "seed"),
+    [(2000, 16, 3, 0), (3000, 64, 3, 1), (500, 8, 1, 2), (4000, 256, 3, 3)],
+)
+def test_palette_error_is_that_of_the_hand_assigned_kmeans(n, size, channels, seed):
+    # Cell colours on a grid of 8-bit values (repeats included) with cell areas as weights.
+    rng = np.random.default_rng(seed)
+    colors = rng.integers(0, 256, (n, channels)) / 255.0
+    weights = rng.uniform(20, 400, n)
+    palette, index = quantise_palette(colors, size, weights=weights, seed=seed)
+    before = _hand_assigned_kmeans(colors, size, weights, seed)
+    error, error_before = (_weighted_error(colors, weights, q) for q in (palette[index], before))
+    assert error == pytest.approx(error_before, rel=1e-12)
+    # The very same palette: the same colours, each cell in the same piece.
+    np.testing.assert_allclose(palette[index], before, rtol=0, atol=1e-12)
+
+
 def test_single_site_svgs():
     pattern = vitrail.Pattern(
         (5, 9),
