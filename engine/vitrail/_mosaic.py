@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 
 from . import _optimize
@@ -9,7 +11,7 @@ from ._pattern import Pattern
 from ._pixels import ImageError, from_working, to_working
 from ._progress import ProgressCallback, Reporter
 from ._render import render_mosaic
-from ._schema import Params
+from ._schema import ParamError, Params
 from ._voronoi import CpuBackend
 
 __all__ = ["optimize", "refine", "render", "stained_glass", "flat_image"]
@@ -22,13 +24,35 @@ def _params(params: Params | None, overrides: dict) -> Params:
     return p.replace(**overrides) if overrides else p
 
 
+def _gl():
+    """The GL backend package, or None in a build without it (the GIMP bundle leaves it
+    out: GIMP's Python has no moderngl).  vitrail.gl imports moderngl only when it makes
+    a context."""
+    name = f"{__package__}.gl"
+    try:
+        return importlib.import_module(name)
+    except ModuleNotFoundError as e:
+        if e.name != name:  # vitrail.gl is there but something it imports is not
+            raise
+        return None
+
+
 def _backend(params: Params):
-    # See _voronoi.VoronoiBackend; vitrail.gl imports moderngl only when it makes a context.
+    # See _voronoi.VoronoiBackend.
     if params.backend == "cpu":
         return CpuBackend()
-    from .gl import choose_backend
+    gl = _gl()
+    if gl is None:
+        if params.backend == "gl":
+            raise ParamError(_NO_GL)
+        return CpuBackend()  # auto: the CPU, as where OpenGL 4.5 is missing
+    return gl.choose_backend(params.backend)
 
-    return choose_backend(params.backend)
+
+_NO_GL = (
+    "backend: 'gl' is not part of this build of vitrail (the GIMP filter has the CPU "
+    "backend only); use auto or cpu"
+)
 
 
 def optimize(
@@ -116,9 +140,10 @@ def render(
     """
     p = _params(params if params is not None else pattern.params, overrides)
     if p.backend == "gl":  # effects on the GPU; auto keeps the CPU's exact seams
-        from .gl import render_effects
-
-        color, alpha = render_effects(pattern, p, p.output_scale)
+        gl = _gl()
+        if gl is None:
+            raise ParamError(_NO_GL)
+        color, alpha = gl.render_effects(pattern, p, p.output_scale)
     else:
         color, alpha = render_mosaic(pattern, p, p.output_scale)
     if like is not None:

@@ -24,7 +24,7 @@ from gi.repository import Gimp, GLib  # noqa: E402
 # already first on sys.path, this only makes it explicit for symlinked installs.
 sys.path.insert(0, os.path.dirname(os.path.realpath(__file__)))
 
-from vitrail_gimp import arguments  # noqa: E402
+from vitrail_gimp import arguments, i18n  # noqa: E402
 
 import vitrail  # noqa: E402  (lazy: the schema and the contract need no numpy)
 
@@ -601,7 +601,7 @@ def run_refine(procedure, run_mode, image, drawables, config, data):
 
 class StainedGlass(Gimp.PlugIn):
     def do_set_i18n(self, name):
-        return False
+        return i18n.set_i18n()
 
     def do_query_procedures(self):
         return [FILTER, REFINE]
@@ -636,7 +636,7 @@ class StainedGlass(Gimp.PlugIn):
                 name,
             )
         procedure.add_menu_path(MENU)
-        procedure.set_attribution("vitrail contributors", "GPL-3.0-or-later", "2025")
+        procedure.set_attribution("vitrail developers", "vitrail developers", "2026")
         arguments.declare(procedure, args)
         return procedure
 

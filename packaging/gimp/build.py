@@ -12,7 +12,9 @@ makes::
       vitrail-stained-glass/          the plug-in folder (what GIMP loads)
         vitrail-stained-glass.py      (executable)
         vitrail_gimp/                 (the GIMP adapter, standard library + gi only)
-        vitrail/                      (the engine, as in engine/vitrail)
+        vitrail/                      (the engine's modules the filter runs, from engine/vitrail)
+        LICENSE                       (GPL-3.0-or-later)
+        locale/vitrail-stained-glass.pot  (the gettext template; only English ships)
       install.py                      the installer (any Python 3.8+, standard library)
       install.sh, install.ps1, install.command   its launchers: Linux, Windows, macOS
       README.md
@@ -32,6 +34,7 @@ once into the cache folder, outside the clone.
 from __future__ import annotations
 
 import argparse
+import ast
 import os
 import re
 import runpy
@@ -47,6 +50,14 @@ HERE = Path(__file__).resolve().parent
 PLUGIN = "vitrail-stained-glass"
 IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.pyo", ".*")
 INSTALLERS = ("install.py", "install.sh", "install.ps1", "install.command", "README.md")
+#: Engine files the filter never imports, left out of the bundle: the command line and its
+#: image and video I/O, animation, SVG export, the GL backend (GIMP's Python has no moderngl;
+#: ``backend=auto`` then runs on the CPU) and the command line's sample photo.
+#: tests/gimp/test_bundle.py runs jobs on what is left.
+ENGINE_LEFT_OUT = (
+    "__main__.py", "cli.py", "_cli_animate.py", "_io.py", "_sequence.py", "_animate.py",
+    "_svg.py", "gl", "shaders", "data",
+)  # fmt: skip
 PACKAGES = ("numpy", "scipy", "numba")
 #: The engine's own lower bounds (pyproject.toml), so pip never falls back to older sets.
 CONSTRAINTS = ("numpy>=1.26", "scipy>=1.11", "numba>=0.59")
@@ -125,7 +136,17 @@ def stage(out: Path) -> None:
         shutil.rmtree(folder)
     out.mkdir(parents=True, exist_ok=True)
     shutil.copytree(REPO / "gimp_plugin" / PLUGIN, folder, ignore=IGNORE)
-    shutil.copytree(REPO / "engine" / "vitrail", folder / "vitrail", ignore=IGNORE)
+    engine = REPO / "engine" / "vitrail"
+
+    def leave_out(directory, names):
+        top = [n for n in names if n in ENGINE_LEFT_OUT] if Path(directory) == engine else []
+        return set(IGNORE(directory, names)) | set(top)
+
+    shutil.copytree(engine, folder / "vitrail", ignore=leave_out)
+    # The GPL's text travels with the plug-in, into every profile it is installed in.
+    shutil.copy2(REPO / "LICENSE", folder / "LICENSE")
+    # GIMP binds the translation domain to locale/ (vitrail_gimp/i18n.py): it must exist.
+    write_template(folder, folder / "locale" / f"{PLUGIN}.pot", engine_version())
     # GIMP runs plug-ins as programs: the main file must be executable, the rest must not
     # (GIMP would try to run any other executable it finds there too).
     for f in folder.rglob("*"):
@@ -136,6 +157,65 @@ def stage(out: Path) -> None:
         shutil.copy2(HERE / name, out / name)
     for name in ("install.sh", "install.command", "install.py"):
         (out / name).chmod(0o755)
+
+
+def _po_quote(text: str) -> str:
+    escaped = text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+    return f'"{escaped}"'
+
+
+def translatable_strings(plugin: Path) -> dict[str, list[str]]:
+    """Every string the plug-in translates -> where it comes from: the ``_("...")`` and
+    ``N_("...")`` calls of its files, and the engine parameters' labels, help and choices
+    as GIMP's arguments carry them (they pass through ``_`` when declared)."""
+    found: dict[str, list[str]] = {}
+    for path in sorted(plugin.rglob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if (
+                isinstance(node, ast.Call)
+                and getattr(node.func, "id", None) in ("_", "N_")
+                and node.args
+                and isinstance(node.args[0], ast.Constant)
+                and isinstance(node.args[0].value, str)
+            ):
+                where = f"{path.relative_to(plugin).as_posix()}:{node.lineno}"
+                found.setdefault(node.args[0].value, []).append(where)
+    sys.path[:0] = [str(plugin), str(REPO / "engine")]
+    try:
+        from vitrail_gimp import arguments
+
+        import vitrail
+
+        for a in arguments.engine_arguments(vitrail.SCHEMA):
+            texts = [a.label, a.help] + [t for _, *pair in a.choices for t in pair]
+            for text in texts:
+                found.setdefault(text, []).append(f"vitrail/_schema.py ({a.engine_name})")
+    finally:
+        del sys.path[:2]
+    return found
+
+
+def write_template(plugin: Path, target: Path, version: str) -> None:
+    """The gettext template (``.pot``) of the plug-in's strings; only English ships."""
+    lines = [
+        "# Translations template of the vitrail-stained-glass GIMP plug-in.",
+        "# This file is distributed under the same licence as vitrail (GPL-3.0-or-later).",
+        'msgid ""',
+        'msgstr ""',
+        f'"Project-Id-Version: vitrail {version}\\n"',
+        '"MIME-Version: 1.0\\n"',
+        '"Content-Type: text/plain; charset=UTF-8\\n"',
+        '"Content-Transfer-Encoding: 8bit\\n"',
+        "",
+    ]
+    for text, where in translatable_strings(plugin).items():
+        lines += [f"#: {w}" for w in dict.fromkeys(where)]
+        if "{" in text:
+            lines.append("#, python-brace-format")
+        lines += [f"msgid {_po_quote(text)}", 'msgstr ""', ""]
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text("\n".join(lines), encoding="utf-8")
 
 
 def _zip(archive: Path, root: Path, files: list[Path]) -> Path:

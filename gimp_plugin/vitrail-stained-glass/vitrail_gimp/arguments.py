@@ -13,6 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Any
 
+from .i18n import N_, _
+
 __all__ = [
     "Argument",
     "HOST_ARGUMENTS",
@@ -85,20 +87,24 @@ HOST_ARGUMENTS: tuple[Argument, ...] = (
     Argument(
         "output",
         "choice",
-        "Result",
-        "Where the mosaic goes.",
+        N_("Result"),
+        N_("Where the mosaic goes."),
         "replace",
         choices=(
-            ("replace", "On the layer", "Replace the layer's pixels (inside the selection)."),
+            (
+                "replace",
+                N_("On the layer"),
+                N_("Replace the layer's pixels (inside the selection)."),
+            ),
             (
                 "new-layer",
-                "On a new layer above",
-                "Keep the layer and put the mosaic on a copy above it.",
+                N_("On a new layer above"),
+                N_("Keep the layer and put the mosaic on a copy above it."),
             ),
             (
                 "new-image",
-                "In a new image",
-                "Open the mosaic as a new image; needed when Output scale is not 1.",
+                N_("In a new image"),
+                N_("Open the mosaic as a new image; needed when Output scale is not 1."),
             ),
         ),
         group="output",
@@ -106,50 +112,60 @@ HOST_ARGUMENTS: tuple[Argument, ...] = (
     Argument(
         "density-source",
         "choice",
-        "Smaller cells from",
-        "A grey map of where cells should be smaller (section 4.1): white means cells "
-        "Density strength times smaller, black means the normal size.",
+        N_("Smaller cells from"),
+        N_(
+            "A grey map of where cells should be smaller (section 4.1): white means cells "
+            "Density strength times smaller, black means the normal size."
+        ),
         "none",
         choices=(
-            ("none", "Nothing", "Cells have the same size everywhere."),
+            ("none", N_("Nothing"), N_("Cells have the same size everywhere.")),
             (
                 "selection",
-                "The selection",
-                "Cells are smaller where the selection is; the whole layer is processed.",
+                N_("The selection"),
+                N_("Cells are smaller where the selection is; the whole layer is processed."),
             ),
-            ("channel", "A channel", "Cells are smaller where the chosen channel is white."),
+            (
+                "channel",
+                N_("A channel"),
+                N_("Cells are smaller where the chosen channel is white."),
+            ),
         ),
         group="output",
     ),
     Argument(
         "density-channel",
         "channel",
-        "Density channel",
-        "The channel used when Smaller cells from is A channel.",
+        N_("Density channel"),
+        N_("The channel used when Smaller cells from is A channel."),
         group="output",
     ),
     Argument(
         "sites-path",
         "bool",
-        "Output sites as a path",
-        "Also add a path with one anchor per site. Move, add or delete anchors, then run "
-        "Filters > Artistic > Refine Stained Glass from Path.",
+        N_("Output sites as a path"),
+        N_(
+            "Also add a path with one anchor per site. Move, add or delete anchors, then run "
+            "Filters > Artistic > Refine Stained Glass from Path."
+        ),
         False,
         group="output",
     ),
     Argument(
         "load-sites",
         "file-open",
-        "Load sites from",
-        "Use the sites of a saved layout (.json) instead of optimising; the layout must "
-        "have been made for a region of the same size.",
+        N_("Load sites from"),
+        N_(
+            "Use the sites of a saved layout (.json) instead of optimising; the layout must "
+            "have been made for a region of the same size."
+        ),
         group="output",
     ),
     Argument(
         "save-sites",
         "file-save",
-        "Save sites to",
-        "Also save the final sites as a layout (.json) for later runs or other hosts.",
+        N_("Save sites to"),
+        N_("Also save the final sites as a layout (.json) for later runs or other hosts."),
         group="output",
     ),
 )
@@ -159,17 +175,19 @@ REFINE_ARGUMENTS: tuple[Argument, ...] = (
     Argument(
         "path",
         "path",
-        "Sites path",
-        "The sites path to refine; by default the selected path, or else the newest "
-        "sites path of the image.",
+        N_("Sites path"),
+        N_(
+            "The sites path to refine; by default the selected path, or else the newest "
+            "sites path of the image."
+        ),
         group="output",
     ),
     HOST_ARGUMENTS[0],
     Argument(
         "load-sites",
         "file-open",
-        "Load sites from",
-        "Refine the sites of a saved layout (.json) instead of a path.",
+        N_("Load sites from"),
+        N_("Refine the sites of a saved layout (.json) instead of a path."),
         group="output",
     ),
     HOST_ARGUMENTS[5],
@@ -232,9 +250,10 @@ def declare(procedure, arguments) -> None:
     # in them (babl_fatal "you must call babl_init first" otherwise).
     Gegl.init(None)
     flags = GObject.ParamFlags.READWRITE
-    labels = with_mnemonics([a.label for a in arguments])
+    # Translated here, for the engine's schema and GIMP's own options alike (see i18n).
+    labels = with_mnemonics([_(a.label) for a in arguments])
     for a, label in zip(arguments, labels, strict=True):
-        a = replace(a, label=label)
+        a = replace(a, label=label, help=_(a.help))
         if a.kind == "int":
             lo = int(a.minimum) if a.minimum is not None else _INT_RANGE[0]
             hi = int(a.maximum) if a.maximum is not None else _INT_RANGE[1]
@@ -248,7 +267,7 @@ def declare(procedure, arguments) -> None:
         elif a.kind == "choice":
             choice = Gimp.Choice.new()
             for i, (nick, label, help_) in enumerate(a.choices):
-                choice.add(nick, i, label, help_)
+                choice.add(nick, i, _(label), _(help_))
             procedure.add_choice_argument(a.name, a.label, a.help, choice, a.default, flags)
         elif a.kind == "color":
             procedure.add_color_argument(

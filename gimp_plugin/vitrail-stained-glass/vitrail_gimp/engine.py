@@ -178,10 +178,14 @@ class InEngineProcess:
 def choose(plugin_dir: str | os.PathLike, environ=os.environ):
     """The engine to run jobs with (see the module's docstring for the order); raises
     :class:`NoEngine` with the message to show when there is none."""
+    from .i18n import _
+
     use_own_packages(plugin_dir)
     forced = environ.get("VITRAIL_ENGINE", "auto")
     if forced not in ("auto", "in-process", "process"):
-        raise NoEngine(f"VITRAIL_ENGINE={forced!r}: use auto, in-process or process")
+        raise NoEngine(
+            _("VITRAIL_ENGINE={value!r}: use auto, in-process or process").format(value=forced)
+        )
     in_process = _have("numpy", "scipy")
     compiled = _have("numba") or environ.get("VITRAIL_NUMBA") == "0"
     python = engine_python(plugin_dir, environ)
@@ -198,11 +202,13 @@ def choose(plugin_dir: str | os.PathLike, environ=os.environ):
 
 def installer_command(system: str | None = None) -> str:
     """The one thing a user runs to set the engine up, in their system's words."""
+    from .i18n import _
+
     system = system or _system()
     if system == "windows":
-        return "install.ps1 (right-click it, then 'Run with PowerShell')"
+        return _("install.ps1 (right-click it, then 'Run with PowerShell')")
     if system == "macos":
-        return "install.command (double-click it)"
+        return _("install.command (double-click it)")
     if os.path.exists("/.flatpak-info"):
         return "sh install.sh --flatpak"
     return "sh install.sh"
@@ -210,11 +216,18 @@ def installer_command(system: str | None = None) -> str:
 
 def missing_message() -> str:
     """What to tell a user whose GIMP has no engine for the filter."""
+    from .i18n import _
+
     missing = [m for m in NEEDED if not _have(m)]
     version = ".".join(map(str, sys.version_info[:2]))
-    return (
-        f"Stained Glass (Voronoi) needs its engine: GIMP's Python ({sys.executable}, "
-        f"Python {version}) lacks {', '.join(missing)}. Run {installer_command()} from the "
+    return _(
+        "Stained Glass (Voronoi) needs its engine: GIMP's Python ({python}, "
+        "Python {version}) lacks {missing}. Run {installer} from the "
         "folder you downloaded the plug-in in, then restart GIMP. It sets up numpy, scipy "
         "and numba for this GIMP without touching the rest of your system."
+    ).format(
+        python=sys.executable,
+        version=version,
+        missing=", ".join(missing),
+        installer=installer_command(),
     )

@@ -19,6 +19,8 @@ gi.require_version("Gimp", "3.0")
 gi.require_version("Gegl", "0.4")
 from gi.repository import Gegl, Gimp  # noqa: E402
 
+from .i18n import _  # noqa: E402
+
 __all__ = ["Box", "float_format", "read", "read_mask", "write"]
 
 
@@ -107,7 +109,7 @@ def new_image_for(drawable, width: int, height: int):
         kind = Gimp.ImageType.RGBA_IMAGE if drawable.has_alpha() else Gimp.ImageType.RGB_IMAGE
     layer = Gimp.Layer.new(
         result,
-        f"Stained glass of {drawable.get_name()}",
+        _("Stained glass of {layer}").format(layer=drawable.get_name()),
         width,
         height,
         kind,

@@ -28,6 +28,8 @@ import re
 import zlib
 from dataclasses import dataclass
 
+from .i18n import _
+
 __all__ = ["SitesRecord", "edited_layout", "parse_svg_paths", "sites_svg"]
 
 RECORD_FORMAT = "vitrail-gimp-sites-path"
@@ -144,13 +146,19 @@ class SitesRecord:
         try:
             d = json.loads(zlib.decompress(base64.b64decode(bytes(data))).decode())
         except (binascii.Error, zlib.error, UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise ValueError(f"the path's stained-glass data is damaged ({e})") from None
+            raise ValueError(
+                _("the path's stained-glass data is damaged ({error})").format(error=e)
+            ) from None
         if not isinstance(d, dict) or d.get("format") != RECORD_FORMAT:
-            raise ValueError("the path's stained-glass data is not a sites record")
+            raise ValueError(_("the path's stained-glass data is not a sites record"))
         if d.get("version") != RECORD_VERSION:
-            raise ValueError(f"sites record version {d.get('version')!r} is not supported")
+            raise ValueError(
+                _("sites record version {version!r} is not supported").format(
+                    version=d.get("version")
+                )
+            )
         if len(d["stroke_ids"]) != len(d["site_ids"]):
-            raise ValueError("the path's stained-glass data is damaged (stroke/site counts)")
+            raise ValueError(_("the path's stained-glass data is damaged (stroke/site counts)"))
         return cls(d["layout"], tuple(d["origin"]), tuple(d["stroke_ids"]), tuple(d["site_ids"]))
 
 
@@ -164,9 +172,13 @@ class Edits:
     ignored: int = 0  # anchors outside the region or on a pixel that already has a site
 
     def __str__(self) -> str:
-        text = f"{self.moved} moved, {self.added} added, {self.deleted} deleted"
+        text = _("{moved} moved, {added} added, {deleted} deleted").format(
+            moved=self.moved, added=self.added, deleted=self.deleted
+        )
         if self.ignored:
-            text += f", {self.ignored} anchors ignored (outside the region or on a taken pixel)"
+            text += _(
+                ", {ignored} anchors ignored (outside the region or on a taken pixel)"
+            ).format(ignored=self.ignored)
         return text
 
 
@@ -236,7 +248,7 @@ def edited_layout(layout: dict, record: SitesRecord, stroke_ids, strokes):
         taken.add(p)
         added.append(p)
     if not keep_index and not added:
-        raise ValueError("the path has no anchors inside the mosaic's region; nothing to refine")
+        raise ValueError(_("the path has no anchors inside the mosaic's region; nothing to refine"))
 
     moved = sum((sites[i]["x"], sites[i]["y"]) != kept[i] for i in keep_index)
     edited_sites = [dict(sites[i], x=kept[i][0], y=kept[i][1]) for i in keep_index]
