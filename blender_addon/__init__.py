@@ -1,14 +1,21 @@
 """Vitrail for Blender: Voronoi stained-glass mosaics of images and rendered frames.
 
-This file only registers.  The operator is in ``operators``, the panels in ``panels``, the
-properties (generated from the engine's schema) in ``properties``, render post-processing in
-``render`` and the function for scripts, :func:`stained_glass`, in ``api``.
+This file only registers (after pointing numba's cache at the extension's user folder,
+``numba_cache``, before the engine is imported).  The operator is in ``operators``, the
+panels in ``panels``, the properties (generated from the engine's schema) in
+``properties``, render post-processing in ``render`` and the function for scripts,
+:func:`stained_glass`, in ``api``.
 """
 
 import bpy
 
-from . import api, operators, panels, properties, render
-from .api import stained_glass
+from . import numba_cache
+
+# Before anything imports the engine (and with it numba), which reads it at import.
+numba_cache.use_user_folder(__package__)
+
+from . import api, operators, panels, properties, render  # noqa: E402
+from .api import stained_glass  # noqa: E402
 
 __all__ = ["register", "stained_glass", "unregister"]
 

@@ -24,7 +24,8 @@ $(BLENDER_STAMP): mk/blender.mk
 
 blender-venv: $(BLENDER_STAMP)
 
-## make blender-zip: the extension zips (one per platform) in build/blender/, validated.
+## make blender-zip: the extension zips in build/blender/, one per Blender range (4.2-5.0 on
+## Python 3.11, 5.1+ on 3.13) and platform, each with its Python's wheels only, validated.
 blender-zip: $(BLENDER_STAMP)
 	$(BLENDER_BIN)/python packaging/blender/build.py --wheels $(VITRAIL_WHEELS) --output $(BLENDER_BUILD)
 
@@ -34,8 +35,12 @@ test-blender: blender-zip
 
 ## make bench-blender: the operator's time on a 4096x4096 image in headless Blender.
 bench-blender: blender-zip
-	$(BLENDER_BIN)/python tests/blender/bench_operator.py $(BLENDER_BUILD)/vitrail-*-linux_x64.zip --size 4096
+	$(BLENDER_BIN)/python tests/blender/bench_operator.py \
+		"$$($(BLENDER_BIN)/python packaging/blender/build.py --output $(BLENDER_BUILD) --zip-for-bpy)" \
+		--size 4096
 
 ## make blender-docs-picture: render docs/images/blender.png (a Cycles scene, plain and stained).
 blender-docs-picture: blender-zip
-	$(BLENDER_BIN)/python tests/blender/make_docs_picture.py $(BLENDER_BUILD)/vitrail-*-linux_x64.zip docs/images/blender.png
+	$(BLENDER_BIN)/python tests/blender/make_docs_picture.py \
+		"$$($(BLENDER_BIN)/python packaging/blender/build.py --output $(BLENDER_BUILD) --zip-for-bpy)" \
+		docs/images/blender.png

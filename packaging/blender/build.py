@@ -2,20 +2,25 @@
 """Build the Blender extension zips: the add-on with the engine, scipy and numba inside.
 
     python packaging/blender/build.py [--output build/blender] [--wheels ~/.cache/vitrail/wheels]
+    python packaging/blender/build.py --zip-for-bpy     # the Linux zip for this venv's bpy
 
-makes, validated with the validator that ships in Blender (the ``bpy`` wheel)::
+makes, validated with the validator that ships in Blender (the ``bpy`` wheel), one zip per
+Blender range (its Python) and platform, each holding only the wheels of its Python::
 
     build/blender/
-      stage/vitrail/                   the extension folder as it is zipped
-        blender_manifest.toml          (wheels = [...] and version filled in)
-        __init__.py, operators.py ...  (blender_addon/)
-        vitrail/                       (the engine, engine/vitrail, vendored)
-        wheels/scipy-*.whl             (8: 4 platforms x Python 3.11 and 3.13)
-        wheels/numba-*, llvmlite-*.whl (12: 3 platforms, no Intel Mac, x 2 Pythons)
-      vitrail-<version>-linux_x64.zip  one zip per platform (--split-platforms), each with
-      vitrail-<version>-windows_x64.zip  only its own wheels (Blender installs the ones
-      vitrail-<version>-macos_arm64.zip  for its Python: 3.11 in Blender 4.2-5.0, 3.13 in 5.1+)
-      vitrail-<version>-macos_x64.zip
+      stage/blender4.2-5.0/vitrail/     the extension folder as it is zipped, for Blender
+        blender_manifest.toml           4.2-5.0 (Python 3.11): version, Blender range and
+        __init__.py, operators.py ...   wheels = [...] filled in; the add-on (blender_addon/)
+        vitrail/                        the engine (engine/vitrail), vendored
+        wheels/                         scipy (4 platforms), numba and llvmlite (3: no Intel
+                                        Mac) for Python 3.11 only
+        LICENSE
+      stage/blender5.1/vitrail/         the same for Blender 5.1 and later (Python 3.13)
+      vitrail-<version>-blender4.2-5.0-linux_x64.zip     one zip per range and platform
+      vitrail-<version>-blender4.2-5.0-windows_x64.zip   (--split-platforms): 8 in all
+      vitrail-<version>-blender4.2-5.0-macos_arm64.zip
+      vitrail-<version>-blender4.2-5.0-macos_x64.zip
+      vitrail-<version>-blender5.1-linux_x64.zip ...
 
 Run it with the Python of the venv that has ``bpy`` (``make blender-zip``): the validator
 and builder are Blender's own ``blender_ext.py``.  The wheels are downloaded once with
@@ -53,7 +58,13 @@ WHEELS = {
     "numba": ("0.68.1", ("linux-x64", "windows-x64", "macos-arm64")),
     "llvmlite": ("0.50.0", ("linux-x64", "windows-x64", "macos-arm64")),
 }
-PYTHONS = ("3.11", "3.13")
+#: Blender ranges and the Python each runs: (name, Python, blender_version_min,
+#: blender_version_max).  The max is the first version a zip does not support, as
+#: Blender's manifest means it; None: no upper bound.
+RANGES = (
+    ("blender4.2-5.0", "3.11", "4.2.0", "5.1.0"),
+    ("blender5.1", "3.13", "5.1.0", None),
+)
 # Blender platform -> pip --platform tags, oldest first, so the wheel runs on the oldest
 # system Blender supports that scipy still builds for.
 PLATFORMS = {
@@ -128,13 +139,20 @@ def _inputs_digest(wheels: list[Path]) -> str:
             if path.is_file() and "__pycache__" not in path.parts:
                 digest.update(str(path.relative_to(REPO)).encode())
                 digest.update(path.read_bytes())
+    digest.update((REPO / "LICENSE").read_bytes())
     digest.update(json.dumps([w.name for w in wheels]).encode())
     return digest.hexdigest()
 
 
-def _manifest(version: str, wheels: list[Path]) -> str:
+def _manifest(version: str, wheels: list[Path], minimum: str, maximum: str | None) -> str:
     text = (ADDON / "blender_manifest.toml").read_text()
-    text = re.sub(r'^version = "[^"]*"', f'version = "{version}"', text, count=1, flags=re.M)
+    text = re.sub(r"^version = .*$", f'version = "{version}"', text, count=1, flags=re.M)
+    bounds = f'blender_version_min = "{minimum}"'
+    if maximum is not None:
+        bounds += f'\nblender_version_max = "{maximum}"'
+    text, count = re.subn(r"^blender_version_min = .*$", bounds, text, count=1, flags=re.M)
+    if count != 1:
+        raise SystemExit("blender_manifest.toml lacks its blender_version_min line")
     listing = "wheels = [\n" + "".join(f'  "./wheels/{w.name}",\n' for w in wheels) + "]"
     text, count = re.subn(r"^# wheels = .*$", listing, text, count=1, flags=re.M)
     if count != 1:
@@ -152,31 +170,23 @@ def blender_ext(scripts: Path, *args: str) -> None:
         raise SystemExit(f"blender_ext {args[0]} failed")
 
 
-def build(output: Path, cache: Path) -> list[Path]:
-    """Build (unless nothing changed) and validate; return the zips."""
-    version = engine_version()
-    wheels = [
-        fetch_wheel(cache, package, py, plat)
+def _wheels(cache: Path, python: str) -> list[Path]:
+    return [
+        fetch_wheel(cache, package, python, plat)
         for plat in PLATFORMS
-        for py in PYTHONS
         for package, (_, platforms) in WHEELS.items()
         if plat in platforms
     ]
-    digest = _inputs_digest(wheels)
-    stamp = output / ".inputs-digest"
-    zips = sorted(output.glob(f"{EXTENSION_ID}-{version}-*.zip"))
-    if len(zips) == len(PLATFORMS) and stamp.exists() and stamp.read_text() == digest:
-        print(f"extension zips up to date in {output}")
-        return zips
 
-    scripts = bpy_scripts()
-    stage = output / "stage" / EXTENSION_ID
+
+def _stage(output: Path, name: str, version: str, python: str, minimum, maximum, wheels):
+    """The extension folder for one Blender range, with only its Python's wheels."""
+    stage = output / "stage" / name / EXTENSION_ID
     if stage.exists():
         shutil.rmtree(stage)
-    for old in zips:
-        old.unlink()
     shutil.copytree(ADDON, stage, ignore=IGNORE)
     shutil.copytree(ENGINE, stage / "vitrail", ignore=IGNORE)
+    shutil.copy2(REPO / "LICENSE", stage / "LICENSE")
     (stage / "wheels").mkdir()
     for wheel in wheels:
         # Hard links: the 35-60 MB wheels need no second copy on disk.
@@ -184,20 +194,60 @@ def build(output: Path, cache: Path) -> list[Path]:
             os.link(wheel, stage / "wheels" / wheel.name)
         except OSError:
             shutil.copy2(wheel, stage / "wheels" / wheel.name)
-    (stage / "blender_manifest.toml").write_text(_manifest(version, wheels))
+    (stage / "blender_manifest.toml").write_text(_manifest(version, wheels, minimum, maximum))
+    return stage
 
-    blender_ext(scripts, "validate", str(stage))
-    blender_ext(scripts, "build", "--source-dir", str(stage), "--output-dir", str(output),
-                "--split-platforms")  # fmt: skip
+
+def build(output: Path, cache: Path) -> list[Path]:
+    """Build (unless nothing changed) and validate; return the zips."""
+    version = engine_version()
+    wheels = {name: _wheels(cache, python) for name, python, _, _ in RANGES}
+    digest = _inputs_digest([w for ws in wheels.values() for w in ws])
+    stamp = output / ".inputs-digest"
     zips = sorted(output.glob(f"{EXTENSION_ID}-{version}-*.zip"))
-    if len(zips) != len(PLATFORMS):
-        raise SystemExit(f"expected {len(PLATFORMS)} zips in {output}, found {len(zips)}")
+    expected = len(PLATFORMS) * len(RANGES)
+    if len(zips) == expected and stamp.exists() and stamp.read_text() == digest:
+        print(f"extension zips up to date in {output}")
+        return zips
+
+    scripts = bpy_scripts()
+    for old in zips:
+        old.unlink()
+    for name, python, minimum, maximum in RANGES:
+        stage = _stage(output, name, version, python, minimum, maximum, wheels[name])
+        blender_ext(scripts, "validate", str(stage))
+        built = output / "stage" / name / "zips"
+        shutil.rmtree(built, ignore_errors=True)
+        built.mkdir(parents=True)
+        blender_ext(scripts, "build", "--source-dir", str(stage), "--output-dir", str(built),
+                    "--split-platforms")  # fmt: skip
+        for archive in sorted(built.glob(f"{EXTENSION_ID}-{version}-*.zip")):
+            platform = archive.name.removeprefix(f"{EXTENSION_ID}-{version}-")
+            archive.replace(output / f"{EXTENSION_ID}-{version}-{name}-{platform}")
+    zips = sorted(output.glob(f"{EXTENSION_ID}-{version}-*.zip"))
+    if len(zips) != expected:
+        raise SystemExit(f"expected {expected} zips in {output}, found {len(zips)}")
     for archive in zips:
         blender_ext(scripts, "validate", str(archive))
     stamp.write_text(digest)
     for archive in zips:
         print(f"{archive}  {archive.stat().st_size / 2**20:.0f} MiB")
     return zips
+
+
+def zip_for(output: Path, blender: str, platform: str = "linux_x64") -> Path:
+    """The zip of ``output`` for Blender version ``blender`` (e.g. "5.0.1") on ``platform``."""
+
+    def key(v):
+        return tuple(int(n) for n in re.findall(r"\d+", v)[:3])
+
+    for name, _, minimum, maximum in RANGES:
+        if key(minimum) <= key(blender) and (maximum is None or key(blender) < key(maximum)):
+            found = sorted(output.glob(f"{EXTENSION_ID}-*-{name}-{platform}.zip"))
+            if found:
+                return found[-1]
+            raise SystemExit(f"no {name} zip for {platform} in {output}; run: make blender-zip")
+    raise SystemExit(f"Blender {blender} is older than any zip supports")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -209,7 +259,17 @@ def main(argv: list[str] | None = None) -> int:
         default=Path(os.environ.get("VITRAIL_WHEELS", "~/.cache/vitrail/wheels")).expanduser(),
         help="cache folder of downloaded wheels (outside the clone)",
     )
+    parser.add_argument(
+        "--zip-for-bpy",
+        action="store_true",
+        help="print the Linux zip for the bpy installed in this Python, and build nothing",
+    )
     args = parser.parse_args(argv)
+    if args.zip_for_bpy:
+        import importlib.metadata
+
+        print(zip_for(args.output.resolve(), importlib.metadata.version("bpy")))
+        return 0
     build(args.output.resolve(), args.wheels.expanduser().resolve())
     return 0
 

@@ -28,6 +28,7 @@ import png  # noqa: E402  (pypng: 16-bit PNGs, independent of Blender's reader)
 HERE = Path(__file__).parent
 REPO = HERE.parents[1]
 CHELSEA = REPO / "engine" / "vitrail" / "data" / "chelsea.png"
+BUILD = REPO / "packaging" / "blender" / "build.py"
 
 
 def read_png(path: Path) -> np.ndarray:
@@ -38,11 +39,15 @@ def read_png(path: Path) -> np.ndarray:
 
 
 def _zip_path() -> Path:
+    """The Linux zip for this bpy's Blender range (each range has its own Python)."""
     folder = Path(os.environ.get("VITRAIL_BLENDER_ZIP_DIR", REPO / "build" / "blender"))
-    found = sorted(folder.glob("vitrail-*-linux_x64.zip"))
-    if not found:
-        pytest.fail(f"no extension zip in {folder}; build it with: make blender-zip")
-    return found[-1]
+    spec = importlib.util.spec_from_file_location("blender_build", BUILD)
+    build = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(build)
+    try:
+        return build.zip_for(folder, importlib.metadata.version("bpy"))
+    except SystemExit as e:
+        pytest.fail(str(e))
 
 
 @pytest.fixture(scope="module")
