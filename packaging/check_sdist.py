@@ -74,6 +74,7 @@ FAST_TESTS = (
     "tests/test_cli.py",
     "tests/gimp/test_adapter.py",
     "tests/gimp/test_installer.py",
+    "tests/gimp/test_bundle.py",
     "tests/blender/test_pixel_layout.py",
 )
 
