@@ -22,7 +22,7 @@ from gi.repository import Gimp, GLib  # noqa: E402
 # already first on sys.path, this only makes it explicit for symlinked installs.
 sys.path.insert(0, os.path.dirname(os.path.realpath(__file__)))
 
-from vitrail_gimp import arguments, regions, results  # noqa: E402
+from vitrail_gimp import arguments, i18n, regions, results  # noqa: E402
 from vitrail_gimp.progress import FILTER_STAGES, REFINE_STAGES, Progress  # noqa: E402
 
 import vitrail  # noqa: E402  (lazy: the schema and the contract need no numpy)
@@ -311,7 +311,7 @@ def run_refine(procedure, run_mode, image, drawables, config, data):
 
 class StainedGlass(Gimp.PlugIn):
     def do_set_i18n(self, name):
-        return False
+        return i18n.set_i18n()
 
     def do_query_procedures(self):
         return [FILTER, REFINE]
@@ -346,7 +346,7 @@ class StainedGlass(Gimp.PlugIn):
                 name,
             )
         procedure.add_menu_path(MENU)
-        procedure.set_attribution("vitrail contributors", "GPL-3.0-or-later", "2025")
+        procedure.set_attribution("vitrail developers", "vitrail developers", "2026")
         from vitrail_gimp import layout
 
         arguments.declare(procedure, args, first=layout.mnemonic_order(args))
