@@ -42,10 +42,12 @@ test-gimp: gimp-root gimp-root-3.2 $(STAMP)
 		$(VENV)/bin/python -m pytest tests/gimp
 
 ## make bench-gimp: the filter on a 12 Mpx photo in real GIMP 3.0 and 3.2, through each way
-## its engine runs, against the command line in the same run (bench/out/gimp.md).
+## its engine runs, against the command line in the same run (bench/out/gimp.md); and the
+## dialog's live preview on it: latency after each change (bench/out/gimp-preview.md).
 bench-gimp: gimp-root gimp-root-3.2 $(STAMP)
 	VITRAIL_GIMP_ROOT=$(VITRAIL_GIMP_ROOT) VITRAIL_GIMP32_ROOT=$(VITRAIL_GIMP32_ROOT) \
 		$(VENV)/bin/python bench/bench_gimp.py
+	VITRAIL_GIMP_ROOT=$(VITRAIL_GIMP_ROOT) $(VENV)/bin/python bench/bench_gimp_preview.py
 
 ## make gimp-screenshots: the dialogs photographed by the GUI tests in real GIMP 3.0
 ## (docs/images/gimp-dialog.png, gimp-dialog-preview.png, used by the README).

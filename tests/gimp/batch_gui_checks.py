@@ -279,12 +279,7 @@ def mnemonic(argument):
     from vitrail_gimp import arguments, layout
 
     args = arguments.engine_arguments(vitrail.SCHEMA) + arguments.HOST_ARGUMENTS
-    order = layout.mnemonic_order(args)
-    rank = {n: i for i, n in enumerate(order)}
-    ordered = sorted(args, key=lambda a: rank.get(a.name, len(rank)))
-    labels = arguments.with_mnemonics([a.label for a in ordered])
-    label = labels[[a.name for a in ordered].index(argument)]
-    return label[label.index("_") + 1].lower()
+    return arguments.mnemonic_key(args, argument, layout.mnemonic_order(args))
 
 
 def records():

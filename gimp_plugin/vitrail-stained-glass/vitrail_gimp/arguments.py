@@ -245,6 +245,24 @@ def with_mnemonics(labels, reserved=DIALOG_MNEMONICS):
     return out
 
 
+def mnemonic_labels(arguments, first=(), translate=lambda text: text) -> list[str]:
+    """The labels of ``arguments`` (translated by ``translate``) with their mnemonics,
+    given first to the arguments named in ``first`` (the dialog's order)."""
+    rank = {name: i for i, name in enumerate(first)}
+    order = sorted(range(len(arguments)), key=lambda i: rank.get(arguments[i].name, len(rank)))
+    marked = with_mnemonics([translate(arguments[i].label) for i in order])
+    labels = [""] * len(arguments)
+    for i, label in zip(order, marked, strict=True):
+        labels[i] = label
+    return labels
+
+
+def mnemonic_key(arguments, name, first=()) -> str | None:
+    """The key that, with Alt, focuses argument ``name``'s widget in the dialog (English)."""
+    label = mnemonic_labels(arguments, first)[[a.name for a in arguments].index(name)]
+    return label[label.index("_") + 1].lower() if "_" in label else None
+
+
 def declare(procedure, arguments, first=()) -> None:
     """Add ``arguments`` to a ``Gimp.Procedure``.  Mnemonics go to the arguments named in
     ``first`` (the dialog's order) before the others."""
@@ -260,12 +278,7 @@ def declare(procedure, arguments, first=()) -> None:
     Gegl.init(None)
     flags = GObject.ParamFlags.READWRITE
     # Translated here, for the engine's schema and GIMP's own options alike (see i18n).
-    rank = {name: i for i, name in enumerate(first)}
-    order = sorted(range(len(arguments)), key=lambda i: rank.get(arguments[i].name, len(rank)))
-    marked = with_mnemonics([_(arguments[i].label) for i in order])
-    labels = [""] * len(arguments)
-    for i, label in zip(order, marked, strict=True):
-        labels[i] = label
+    labels = mnemonic_labels(arguments, first, _)
     for a, label in zip(arguments, labels, strict=True):
         a = replace(a, label=label, help=_(a.help))
         if a.kind == "int":
