@@ -59,7 +59,13 @@ class Pattern:
     history: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        ids = np.asarray(self.ids, np.int64)
+        try:
+            h, w = (int(v) for v in self.shape)
+        except (TypeError, ValueError):
+            raise SiteError(f"shape must be (height, width), not {self.shape!r}") from None
+        if h < 1 or w < 1:
+            raise SiteError(f"a pattern needs an image of at least 1x1 pixels, not {w}x{h}")
+        ids = np.asarray(self.ids, np.int64).reshape(-1)
         xy = np.asarray(self.xy, np.int64).reshape(-1, 2)
         if len(ids) != len(xy):
             raise SiteError(f"{len(ids)} ids but {len(xy)} site positions")
@@ -67,7 +73,6 @@ class Pattern:
             raise SiteError("a pattern needs at least one site")
         if np.any(np.diff(ids) <= 0):
             raise SiteError("site ids must be unique and increasing")
-        h, w = self.shape
         if xy[:, 0].min() < 0 or xy[:, 1].min() < 0 or xy[:, 0].max() >= w or xy[:, 1].max() >= h:
             raise SiteError(f"a site lies outside the {w}x{h} image")
         key = xy[:, 1] * w + xy[:, 0]
@@ -79,11 +84,30 @@ class Pattern:
                 f"sites {int(ids[a])} and {int(ids[b])} are both at pixel "
                 f"({int(xy[a, 0])}, {int(xy[a, 1])}); move or delete one of them"
             )
+        # Checked here, once, so that render, the SVG writers and animation never meet a
+        # pattern they cannot draw (a short colour list used to fail deep inside render).
+        colors = np.asarray(self.colors, np.float32)
+        if colors.ndim != 2 or colors.shape[0] != len(ids) or colors.shape[1] not in (1, 3):
+            raise SiteError(
+                f"colors has shape {colors.shape} but the pattern has {len(ids)} sites; give "
+                f"one colour per site, ({len(ids)}, 1) for grey or ({len(ids)}, 3) for RGB"
+            )
+        if not np.isfinite(colors).all():
+            raise SiteError("colors contains NaN or infinite values; give values in [0, 1]")
+        alpha = None
+        if self.alpha is not None:
+            alpha = np.asarray(self.alpha, np.float32).reshape(-1)
+            if alpha.shape != (len(ids),):
+                raise SiteError(
+                    f"alpha has {alpha.size} values but the pattern has {len(ids)} sites"
+                )
+            if not np.isfinite(alpha).all():
+                raise SiteError("alpha contains NaN or infinite values; give values in [0, 1]")
+        object.__setattr__(self, "shape", (h, w))
         object.__setattr__(self, "ids", ids)
         object.__setattr__(self, "xy", xy)
-        object.__setattr__(self, "colors", np.asarray(self.colors, np.float32))
-        if self.alpha is not None:
-            object.__setattr__(self, "alpha", np.asarray(self.alpha, np.float32))
+        object.__setattr__(self, "colors", colors)
+        object.__setattr__(self, "alpha", alpha)
 
     @property
     def centres(self) -> np.ndarray:
@@ -178,41 +202,96 @@ class Pattern:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Pattern:
+        """The pattern of a site layout as :meth:`to_dict` writes it.
+
+        Every value is checked for its JSON type, not converted: a coordinate of 3.7,
+        ``"3"`` or ``true`` is an error that names the site, never a silent 3 or 1.
+
+        Raises
+        ------
+        SiteError
+            If the layout is not one, or a value has the wrong type or range.
+        """
         if not isinstance(d, dict) or d.get("format") != FORMAT:
             raise SiteError(f'not a vitrail site layout (expected "format": "{FORMAT}")')
-        if d.get("version") != FORMAT_VERSION:
-            raise SiteError(f"site layout version {d.get('version')!r} is not supported")
-        try:
-            sites = sorted(d["sites"], key=lambda s: int(s["id"]))
-            ids = [int(s["id"]) for s in sites]
-            xy = [[int(s["x"]), int(s["y"])] for s in sites]
-            colors = [list(map(float, s.get("color", [0.0]))) for s in sites]
-            alpha = [float(s["alpha"]) for s in sites] if sites and "alpha" in sites[0] else None
-            shape = (int(d["height"]), int(d["width"]))
-            params = Params.from_dict(d.get("params", {}))
-        except (KeyError, TypeError, ValueError) as e:
-            if isinstance(e, ParamError):
-                raise SiteError(f"site layout has bad parameters: {e}") from None
-            raise SiteError(f"site layout is malformed: {e!r}") from None
-        if len({len(c) for c in colors}) > 1:
+        version = d.get("version")
+        if not _is_int(version) or version != FORMAT_VERSION:
+            raise SiteError(
+                f"site layout version {version!r} is not supported (this vitrail reads "
+                f"version {FORMAT_VERSION})"
+            )
+        width = _int_field(d, "width", "the layout", 1, _MAX_SIDE)
+        height = _int_field(d, "height", "the layout", 1, _MAX_SIDE)
+        raw_sites = d.get("sites")
+        if not isinstance(raw_sites, list) or not raw_sites:
+            raise SiteError('site layout needs "sites": a list of at least one site')
+        sites = []
+        for k, s in enumerate(raw_sites):
+            where = f"site {k + 1} of the list"
+            if not isinstance(s, dict):
+                raise SiteError(f"{where} is {_json_type(s)}, not an object")
+            site_id = _int_field(s, "id", where, 0, _MAX_ID)
+            where = f"site {site_id}"
+            x = _int_field(s, "x", where, 0, width - 1)
+            y = _int_field(s, "y", where, 0, height - 1)
+            color = s.get("color", [0.0])
+            if (
+                not isinstance(color, list)
+                or len(color) not in (1, 3)
+                or not all(_is_number(v) for v in color)
+            ):
+                raise SiteError(
+                    f'{where}: "color" must be a list of 1 (grey) or 3 (RGB) numbers in '
+                    f"[0, 1], not {_short(color)}"
+                )
+            alpha = s.get("alpha")
+            if alpha is not None and not _is_number(alpha):
+                raise SiteError(f'{where}: "alpha" must be a number in [0, 1], not {_short(alpha)}')
+            sites.append((site_id, x, y, [float(v) for v in color], alpha))
+        sites.sort(key=lambda t: t[0])
+        if len({len(t[3]) for t in sites}) > 1:
             raise SiteError("site layout mixes colour channel counts")
+        has_alpha = [t[4] is not None for t in sites]
+        if any(has_alpha) and not all(has_alpha):
+            raise SiteError(
+                'site layout gives "alpha" for some sites only; give it for all or none'
+            )
         energy = d.get("energy")
+        if energy is not None and not _is_number(energy):
+            raise SiteError(f'"energy" must be a number or null, not {_short(energy)}')
+        try:
+            params = Params.from_dict(d.get("params", {}))
+        except (ParamError, TypeError) as e:
+            raise SiteError(f"site layout has bad parameters: {e}") from None
         return cls(
-            shape,
-            np.array(ids, np.int64),
-            np.array(xy, np.int64).reshape(-1, 2),
-            np.array(colors, np.float32),
-            None if alpha is None else np.array(alpha, np.float32),
+            (height, width),
+            np.array([t[0] for t in sites], np.int64),
+            np.array([[t[1], t[2]] for t in sites], np.int64).reshape(-1, 2),
+            np.array([t[3] for t in sites], np.float32),
+            np.array([t[4] for t in sites], np.float32) if all(has_alpha) else None,
             params,
             float("nan") if energy is None else float(energy),
         )
 
     @classmethod
-    def from_json(cls, text: str) -> Pattern:
+    def from_json(cls, text: str | bytes) -> Pattern:
+        """The pattern of a JSON site layout (text, or UTF-8 bytes)."""
+        if isinstance(text, (bytes, bytearray)):
+            try:
+                text = bytes(text).decode("utf-8")
+            except UnicodeDecodeError as e:
+                raise SiteError(
+                    f"site layout is not UTF-8 text (byte {e.start} is {text[e.start]:#04x}); "
+                    "save it as UTF-8 JSON"
+                ) from None
         try:
-            d = json.loads(text)
+            d = json.loads(text, parse_constant=_refuse_constant)
         except json.JSONDecodeError as e:
             raise SiteError(f"site layout is not valid JSON: {e}") from None
+        except RecursionError:
+            raise SiteError(
+                "site layout is nested too deeply to be a vitrail site layout"
+            ) from None
         return cls.from_dict(d)
 
     def save(self, path: str | os.PathLike) -> None:
@@ -221,11 +300,67 @@ class Pattern:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Pattern:
+        path = Path(path)
         try:
-            text = Path(path).read_text()
+            size = path.stat().st_size
+            if path.is_dir():
+                raise SiteError(f"{path} is a folder, not a site layout file")
+            if not path.is_file():
+                raise SiteError(f"{path} is not a regular file; give a JSON site layout file")
+            if size > _MAX_FILE:
+                raise SiteError(
+                    f"{path} is {size / 1e6:.0f} MB, too large for a site layout "
+                    f"(at most {_MAX_FILE / 1e6:.0f} MB)"
+                )
+            data = path.read_bytes()
         except OSError as e:
             raise SiteError(f"cannot read site layout {path}: {e.strerror}") from None
-        return cls.from_json(text)
+        return cls.from_json(data)
+
+
+# Bounds of what a layout may hold: beyond them a value is a typo, and int64 overflows.
+_MAX_SIDE = 1 << 20
+_MAX_ID = (1 << 62) - 1
+# A layout of 2 million cells (the schema's most) is about 150 MB of JSON.
+_MAX_FILE = 512 * 1024 * 1024
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+
+
+def _json_type(v: Any) -> str:
+    names = {bool: "a boolean", str: "a string", float: "a number with a fraction",
+             list: "a list", dict: "an object", type(None): "null"}  # fmt: skip
+    return names.get(type(v), "a number")
+
+
+def _short(v: Any) -> str:
+    text = json.dumps(v)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _int_field(d: dict, key: str, where: str, lo: int, hi: int) -> int:
+    """``d[key]``, which must be a JSON integer in [lo, hi]; SiteError naming it if not."""
+    if key not in d:
+        raise SiteError(f'{where} has no "{key}"')
+    v = d[key]
+    if not _is_int(v):
+        raise SiteError(
+            f'{where}: "{key}" must be a whole number, not {_json_type(v)} ({_short(v)})'
+        )
+    if not lo <= v <= hi:
+        raise SiteError(f'{where}: "{key}" is {_short(v)}, outside {lo} to {hi}')
+    return v
+
+
+def _refuse_constant(name: str) -> None:
+    # json.loads takes NaN and Infinity, which are not JSON; no layout value may be one.
+    raise SiteError(f"site layout holds {name}, which is not a JSON number; give a finite value")
 
 
 def write_atomic(path: str | os.PathLike, data: bytes) -> None:
