@@ -2,74 +2,265 @@
 
 Files are written atomically: to a temporary file beside the target, then renamed, so a
 failure or Ctrl-C never leaves a half-written file or destroys an existing one.
+
+What a photo means is kept: the EXIF orientation is applied on reading (a portrait phone
+photo stays upright), the ICC profile travels to outputs that can hold it, and 16 bits a
+channel stay 16 bits (PNG and TIFF).
 """
 
 from __future__ import annotations
 
 import io
+import logging
+import math
 import os
+import stat
+import struct
+import zlib
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from . import _tiff16
 from ._pattern import write_atomic
 from ._pixels import ImageError
 
-__all__ = ["read_image", "write_image", "DEFAULT_MAX_MEGAPIXELS", "RASTER_SUFFIXES"]
+__all__ = [
+    "DEFAULT_MAX_MEGAPIXELS",
+    "RASTER_SUFFIXES",
+    "ImageHeader",
+    "Picture",
+    "check_encodable",
+    "check_output_path",
+    "describe_layout",
+    "encode_image",
+    "load_image",
+    "probe_image",
+    "read_image",
+    "regular_file",
+    "write_image",
+]
+
+log = logging.getLogger("vitrail")
 
 #: Larger images are refused unless the caller raises the limit (decompression bombs).
 DEFAULT_MAX_MEGAPIXELS = 250.0
 RASTER_SUFFIXES = {".png", ".tif", ".tiff", ".jpg", ".jpeg", ".webp", ".bmp"}
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_FORMATS = {".jpg": "JPEG", ".jpeg": "JPEG", ".tif": "TIFF", ".tiff": "TIFF"}
+_ORIENTATION = 0x0112  # EXIF tag
+# Formats whose files can hold an ICC profile (Pillow writes it for these).
+_ICC_FORMATS = {"PNG", "JPEG", "TIFF", "WEBP"}
 
 
-def _png_bit_depth(head: bytes) -> int | None:
-    """Bit depth from a PNG's IHDR chunk, or None when not a PNG."""
+@dataclass(frozen=True)
+class ImageHeader:
+    """What an image file holds, from its header alone (nothing decoded).
+
+    ``width`` and ``height`` are those of the upright picture (after EXIF orientation);
+    ``channels`` 1 to 4; ``bytes_per_sample`` 1, 2 or 4.
+    """
+
+    width: int
+    height: int
+    channels: int
+    bytes_per_sample: int
+
+    @property
+    def decoded_bytes(self) -> int:
+        """Bytes of the decoded pixels, as :func:`read_image` returns them."""
+        return self.width * self.height * self.channels * self.bytes_per_sample
+
+
+@dataclass(frozen=True)
+class Picture:
+    """Decoded pixels and what travels with them to the outputs."""
+
+    pixels: np.ndarray
+    icc_profile: bytes | None = None
+
+
+def regular_file(path: str | os.PathLike) -> Path:
+    """``path``, checked to be a regular file before anything opens it.
+
+    A FIFO would block the first read for good and a device such as ``/dev/zero`` never
+    ends, so both are refused from ``stat`` alone.
+    """
+    path = Path(path)
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise ImageError(f"{path}: no such file") from None
+    except OSError as e:
+        raise ImageError(f"{path}: cannot read it ({e.strerror})") from None
+    if stat.S_ISDIR(mode):
+        raise ImageError(f"{path} is a folder, not an image file")
+    if not stat.S_ISREG(mode):
+        raise ImageError(
+            f"{path} is not a regular file (a pipe, a device or a socket); give an image file"
+        )
+    return path
+
+
+def _check_limit(max_megapixels: float) -> int:
+    if isinstance(max_megapixels, bool) or not (
+        isinstance(max_megapixels, (int, float)) and math.isfinite(max_megapixels)
+    ):
+        raise ImageError(
+            f"max_megapixels {max_megapixels!r} is not a finite number; give e.g. 250"
+        )
+    if max_megapixels <= 0:
+        raise ImageError(f"max_megapixels {max_megapixels:g} must be more than 0")
+    return int(max_megapixels * 1e6)
+
+
+def _open(path: Path):
+    from PIL import Image, UnidentifiedImageError
+
+    Image.MAX_IMAGE_PIXELS = None  # we check the size ourselves, before decoding
+    try:
+        return Image.open(path)  # reads the header only, never a whole large non-image
+    except UnidentifiedImageError:
+        raise ImageError(f"{path}: not an image file Pillow can read") from None
+    except OSError as e:
+        raise ImageError(f"{path}: cannot read it ({e.strerror or e})") from None
+    except (SyntaxError, ValueError, struct.error) as e:
+        raise ImageError(f"{path}: the file is corrupt or truncated ({e})") from None
+
+
+def _header(im, path: Path) -> ImageHeader:
+    w, h = im.size
+    if _orientation(im) in (5, 6, 7, 8):
+        w, h = h, w
+    bands = len(im.getbands())
+    if im.mode == "P":
+        bands = 4 if "transparency" in im.info else 3
+    elif im.mode not in ("1", "L", "LA", "RGB", "RGBA", "I", "F") and not im.mode.startswith(
+        "I;16"
+    ):
+        bands = 4 if "A" in im.getbands() else 3  # converted to RGB(A)
+    if _sixteen_bit_png(im) or im.mode.startswith("I;16") or _tiff16.is_sixteen_bit(im):
+        size = 2
+    elif im.mode in ("I", "F"):
+        size = 4 if im.mode == "F" else 2
+    else:
+        size = 1
+    return ImageHeader(w, h, bands, size)
+
+
+def probe_image(
+    path: str | os.PathLike, max_megapixels: float = DEFAULT_MAX_MEGAPIXELS
+) -> ImageHeader:
+    """The header of an image file: its size, channels and bit depth, nothing decoded.
+
+    Raises :class:`ImageError` for a missing file, a folder, a pipe or device, a file that
+    is no image, and an image beyond ``max_megapixels``.
+    """
+    path = regular_file(path)
+    limit = _check_limit(max_megapixels)
+    with _open(path) as im:
+        header = _header(im, path)
+    _check_size(header, path, limit, max_megapixels)
+    return header
+
+
+def _check_size(header: ImageHeader, path: Path, limit: int, max_megapixels: float) -> None:
+    w, h = header.width, header.height
+    if w * h > limit:
+        raise ImageError(
+            f"{path} is {w}x{h} ({w * h / 1e6:.0f} megapixels), more than the limit of "
+            f"{max_megapixels:g}; raise it with --max-megapixels if the file is genuine"
+        )
+
+
+def load_image(
+    path: str | os.PathLike, max_megapixels: float = DEFAULT_MAX_MEGAPIXELS
+) -> Picture:
+    """Read an image file: its pixels, upright, in its own bit depth, and its ICC profile.
+
+    Pixels are uint8 or uint16 ``(H, W)`` / ``(H, W, C)`` arrays (float32 for float
+    TIFFs), C = 2 (grey+alpha), 3 (RGB) or 4 (RGBA), turned as the EXIF orientation says.
+    Raises :class:`ImageError` with a readable message for missing, unreadable, corrupt or
+    oversized files, and for anything that is not a regular file.
+    """
+    path = regular_file(path)
+    limit = _check_limit(max_megapixels)
+    with _open(path) as im:
+        header = _header(im, path)
+        _check_size(header, path, limit, max_megapixels)
+        icc = im.info.get("icc_profile") or None
+        orientation = _orientation(im)
+        try:
+            if _sixteen_bit_png(im):
+                pixels = _read_png16(path)
+            elif _tiff16.is_sixteen_bit(im):
+                pixels = _tiff16.read(im, path)
+                if pixels is None:
+                    log.warning(
+                        "vitrail: %s: this 16-bit TIFF's compression is read at 8 bits a "
+                        "channel; save it uncompressed, with ZIP/deflate, or as 16-bit PNG to "
+                        "keep 16 bits",
+                        path,
+                    )
+                    pixels = _from_pil(im)
+            else:
+                pixels = _from_pil(im)
+        except (OSError, SyntaxError, ValueError, struct.error, zlib.error, EOFError) as e:
+            raise ImageError(f"{path}: the file is corrupt or truncated ({e})") from None
+    return Picture(_upright(pixels, orientation), icc)
+
+
+def read_image(path: str | os.PathLike, max_megapixels: float = DEFAULT_MAX_MEGAPIXELS):
+    """The pixels of an image file (see :func:`load_image`)."""
+    return load_image(path, max_megapixels).pixels
+
+
+def _orientation(im) -> int:
+    try:
+        value = im.getexif().get(_ORIENTATION, 1)
+    except Exception:  # a broken EXIF block must not make the picture unreadable
+        return 1
+    return value if isinstance(value, int) and 1 <= value <= 8 else 1
+
+
+def _upright(a: np.ndarray, orientation: int) -> np.ndarray:
+    """``a`` turned as EXIF orientation ``orientation`` says (PIL.ImageOps.exif_transpose)."""
+    if orientation == 1:
+        return a
+    turned = {
+        2: lambda x: x[:, ::-1],
+        3: lambda x: x[::-1, ::-1],
+        4: lambda x: x[::-1],
+        5: lambda x: np.swapaxes(x, 0, 1),
+        6: lambda x: np.rot90(x, -1),
+        7: lambda x: np.swapaxes(x, 0, 1)[::-1, ::-1],
+        8: lambda x: np.rot90(x, 1),
+    }[orientation](a)
+    return np.ascontiguousarray(turned)
+
+
+def _sixteen_bit_png(im) -> bool:
+    # Pillow reads 16-bit colour PNGs as 8-bit RGB(A); pypng keeps the 16 bits.
+    return im.format == "PNG" and im.mode not in ("I;16", "I;16B", "I") and _png_depth(im) == 16
+
+
+def _png_depth(im) -> int | None:
+    fp = im.fp
+    if fp is None:
+        return None
+    position = fp.tell()
+    try:
+        fp.seek(0)
+        head = fp.read(26)
+    finally:
+        fp.seek(position)
     if len(head) >= 26 and head[:8] == _PNG_SIGNATURE and head[12:16] == b"IHDR":
         return head[24]
     return None
 
 
-def read_image(path: str | os.PathLike, max_megapixels: float = DEFAULT_MAX_MEGAPIXELS):
-    """Read an image file into a numpy array in its own bit depth.
-
-    Returns uint8 or uint16 ``(H, W)`` / ``(H, W, C)`` arrays (float32 for float TIFFs),
-    C = 2 (grey+alpha), 3 (RGB) or 4 (RGBA).  Raises :class:`ImageError` with a readable
-    message for missing, unreadable, corrupt or oversized files.
-    """
-    from PIL import Image, UnidentifiedImageError
-
-    path = Path(path)
-    if not path.exists():
-        raise ImageError(f"{path}: no such file")
-    if path.is_dir():
-        raise ImageError(f"{path} is a folder, not an image file")
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise ImageError(f"{path}: cannot read it ({e.strerror})") from None
-    limit = int(max_megapixels * 1e6)
-    Image.MAX_IMAGE_PIXELS = None  # we check the size ourselves, before decoding
-    try:
-        with Image.open(io.BytesIO(data)) as im:
-            w, h = im.size
-            if w * h > limit:
-                raise ImageError(
-                    f"{path} is {w}x{h} ({w * h / 1e6:.0f} megapixels), more than the limit of "
-                    f"{max_megapixels:g}; raise it with --max-megapixels if the file is genuine"
-                )
-            if _png_bit_depth(data[:32]) == 16 and im.mode not in ("I;16", "I;16B", "I"):
-                return _read_png16(data, path)
-            return _from_pil(im, path)
-    except UnidentifiedImageError:
-        raise ImageError(f"{path}: not an image file Pillow can read") from None
-    except ImageError:
-        raise
-    except (OSError, SyntaxError, ValueError) as e:
-        raise ImageError(f"{path}: the file is corrupt or truncated ({e})") from None
-
-
-def _from_pil(im, path: Path) -> np.ndarray:
+def _from_pil(im) -> np.ndarray:
     im.load()
     mode = im.mode
     if mode in ("I;16", "I;16B", "I;16L"):
@@ -87,23 +278,98 @@ def _from_pil(im, path: Path) -> np.ndarray:
     return np.asarray(im.convert("RGBA" if has_alpha else "RGB")).copy()
 
 
-def _read_png16(data: bytes, path: Path) -> np.ndarray:
+def _read_png16(path: Path) -> np.ndarray:
     import png
 
     try:
-        w, h, rows, info = png.Reader(bytes=data).asDirect()
+        w, h, rows, info = png.Reader(filename=str(path)).asDirect()
         planes = info["planes"]
         a = np.vstack([np.asarray(r, np.uint16) for r in rows]).reshape(h, w, planes)
-    except png.Error as e:
+    except (png.Error, zlib.error) as e:
         raise ImageError(f"{path}: the PNG file is corrupt ({e})") from None
     return a[:, :, 0] if planes == 1 else a
 
 
-def write_image(path: str | os.PathLike, image: np.ndarray, *, quality: int = 92) -> None:
-    """Write ``image`` to ``path`` in the format its suffix names, atomically.
+# --- writing -------------------------------------------------------------------------------
 
-    uint16 arrays are written as 16-bit PNG (or 16-bit grey TIFF); JPEG has no alpha, so
-    it is dropped there.  Float arrays are written as 16-bit PNG or 8-bit elsewhere.
+
+def describe_layout(dtype: np.dtype, channels: int) -> str:
+    """``16-bit RGB``, ``8-bit grey+alpha``... for messages."""
+    bits = {1: "8-bit", 2: "16-bit"}.get(np.dtype(dtype).itemsize, "float")
+    kind = {1: "grey", 2: "grey+alpha", 3: "RGB", 4: "RGBA"}.get(channels, f"{channels}-channel")
+    return f"{bits} {kind}"
+
+
+def check_output_path(path: str | os.PathLike, suffixes: set[str] | None = None) -> Path:
+    """Raise :class:`ImageError` unless a file can be written at ``path``: a known suffix
+    (from ``suffixes``; None: any), a folder that exists, is a folder and takes new files.
+
+    Called before any work, so that a typo costs nothing; the folder is tried by making
+    (and removing) a small file in it, which also catches read-only mounts and ACLs.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffixes is not None and suffix not in suffixes:
+        raise ImageError(
+            f"{path}: unknown image type {suffix or '(none)'}; use one of "
+            + ", ".join(sorted(suffixes))
+        )
+    if path.is_dir():
+        raise ImageError(f"{path} is a folder; give a file name")
+    folder = path.parent
+    if not folder.exists():
+        for above in folder.parents:
+            if above.exists() and not above.is_dir():
+                raise ImageError(f"{above} is a file, not a folder; {path} cannot be written")
+        raise ImageError(f"the folder {folder} does not exist; create it first")
+    if not folder.is_dir():
+        raise ImageError(f"{folder} is a file, not a folder; {path} cannot be written")
+    probe = folder / f".{path.name}.{os.getpid()}.probe"
+    try:
+        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+    except FileExistsError:
+        pass
+    except OSError as e:
+        raise ImageError(
+            f"cannot write in the folder {folder} ({e.strerror}); choose another output"
+        ) from None
+    try:
+        probe.unlink()
+    except OSError:
+        pass
+    return path
+
+
+def check_encodable(path: str | os.PathLike, dtype, channels: int) -> None:
+    """Raise :class:`ImageError` unless ``path``'s format can hold images of this layout.
+
+    It encodes a 2x2 image of the layout with :func:`encode_image`, the very code that
+    writes the output, so the check and the writer cannot disagree.
+    """
+    path = Path(path)
+    shape = (2, 2) if channels == 1 else (2, 2, channels)
+    try:
+        encode_image(path, np.zeros(shape, dtype))
+    except ImageError:
+        raise
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        what = describe_layout(dtype, channels)
+        raise ImageError(
+            f"{path}: {path.suffix} cannot hold {what} images ({e}); use .png or .tif"
+        ) from None
+
+
+def encode_image(
+    path: str | os.PathLike,
+    image: np.ndarray,
+    *,
+    icc_profile: bytes | None = None,
+    quality: int = 92,
+) -> bytes:
+    """The bytes of the file ``write_image`` writes at ``path`` (the suffix picks the type).
+
+    uint16 arrays are written as 16-bit PNG or TIFF; JPEG has no alpha, so it is dropped
+    there.  Float arrays are written as 16 bits where the format can, else 8.
     """
     from PIL import Image
 
@@ -121,23 +387,62 @@ def write_image(path: str | os.PathLike, image: np.ndarray, *, quality: int = 92
         a = a[:, :, 0]
     if suffix in (".jpg", ".jpeg") and a.ndim == 3 and a.shape[2] in (2, 4):
         a = a[:, :, :-1] if a.shape[2] == 4 else a[:, :, 0]
-    buf = io.BytesIO()
+    channels = 1 if a.ndim == 2 else a.shape[2]
+    icc = icc_profile if _icc_fits(icc_profile, channels) else None
     if a.dtype == np.uint16 and suffix == ".png":
-        import png
+        return _png16(a, icc)
+    if a.dtype == np.uint16 and suffix in (".tif", ".tiff") and channels in (3, 4):
+        return _tiff16.encode(a, icc)
+    if a.dtype == np.uint16 and not (a.ndim == 2 and suffix in (".tif", ".tiff")):
+        a = ((a.astype(np.uint32) + 128) // 257).astype(np.uint8)  # 8 bits a channel here
+    if a.dtype != np.uint8 and a.ndim != 2:
+        raise ImageError(f"cannot write a {a.dtype} {a.shape} array as {suffix}")
+    im = Image.fromarray(a)
+    fmt = _FORMATS.get(suffix, suffix[1:].upper())
+    kw = {"quality": quality} if fmt in ("JPEG", "WEBP") else {}
+    if icc and fmt in _ICC_FORMATS:
+        kw["icc_profile"] = icc
+    buf = io.BytesIO()
+    im.save(buf, format=fmt, **kw)
+    return buf.getvalue()
 
-        planes = 1 if a.ndim == 2 else a.shape[2]
-        png.Writer(
-            a.shape[1], a.shape[0], bitdepth=16, greyscale=planes in (1, 2), alpha=planes in (2, 4)
-        ).write(buf, a.reshape(a.shape[0], -1))
-    else:
-        if a.dtype == np.uint16 and not (a.ndim == 2 and suffix in (".tif", ".tiff")):
-            a = (a // 257).astype(np.uint8)  # this format takes 8 bits a channel here
-        im = Image.fromarray(a) if a.dtype == np.uint8 or a.ndim == 2 else None
-        if im is None:
-            raise ImageError(f"cannot write a {a.dtype} {a.shape} array as {suffix}")
-        fmt = {".jpg": "JPEG", ".jpeg": "JPEG", ".tif": "TIFF", ".tiff": "TIFF"}.get(
-            suffix, suffix[1:].upper()
-        )
-        kw = {"quality": quality} if fmt in ("JPEG", "WEBP") else {}
-        im.save(buf, format=fmt, **kw)
-    write_atomic(path, buf.getvalue())
+
+def _icc_fits(icc: bytes | None, channels: int) -> bool:
+    """Whether ``icc`` describes images of ``channels`` (its colour space, bytes 16-19)."""
+    if not icc or len(icc) < 20:
+        return False
+    space = icc[16:20]
+    return space == (b"GRAY" if channels in (1, 2) else b"RGB ")
+
+
+def _png16(a: np.ndarray, icc: bytes | None) -> bytes:
+    import png
+
+    planes = 1 if a.ndim == 2 else a.shape[2]
+    buf = io.BytesIO()
+    png.Writer(
+        a.shape[1], a.shape[0], bitdepth=16, greyscale=planes in (1, 2), alpha=planes in (2, 4)
+    ).write(buf, a.reshape(a.shape[0], -1))
+    data = buf.getvalue()
+    if not icc:
+        return data
+    # pypng writes no iCCP chunk; it goes right after IHDR (PNG spec 5.6: before PLTE/IDAT).
+    body = b"ICC Profile\x00\x00" + zlib.compress(icc)
+    chunk = struct.pack(">I", len(body)) + b"iCCP" + body
+    chunk += struct.pack(">I", zlib.crc32(b"iCCP" + body) & 0xFFFFFFFF)
+    end_of_ihdr = 8 + 8 + 13 + 4
+    return data[:end_of_ihdr] + chunk + data[end_of_ihdr:]
+
+
+def write_image(
+    path: str | os.PathLike,
+    image: np.ndarray,
+    *,
+    icc_profile: bytes | None = None,
+    quality: int = 92,
+) -> None:
+    """Write ``image`` to ``path`` in the format its suffix names, atomically.
+
+    See :func:`encode_image`; ``icc_profile`` is embedded where the format can hold it.
+    """
+    write_atomic(path, encode_image(path, image, icc_profile=icc_profile, quality=quality))
