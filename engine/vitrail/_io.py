@@ -107,9 +107,7 @@ def _check_limit(max_megapixels: float) -> int:
     if isinstance(max_megapixels, bool) or not (
         isinstance(max_megapixels, (int, float)) and math.isfinite(max_megapixels)
     ):
-        raise ImageError(
-            f"max_megapixels {max_megapixels!r} is not a finite number; give e.g. 250"
-        )
+        raise ImageError(f"max_megapixels {max_megapixels!r} is not a finite number; give e.g. 250")
     if max_megapixels <= 0:
         raise ImageError(f"max_megapixels {max_megapixels:g} must be more than 0")
     return int(max_megapixels * 1e6)
@@ -123,9 +121,7 @@ def _open(path: Path):
         return Image.open(path)  # reads the header only, never a whole large non-image
     except UnidentifiedImageError:
         raise ImageError(f"{path}: not an image file Pillow can read") from None
-    except OSError as e:
-        raise ImageError(f"{path}: cannot read it ({e.strerror or e})") from None
-    except (SyntaxError, ValueError, struct.error) as e:
+    except (OSError, SyntaxError, ValueError, struct.error) as e:
         raise ImageError(f"{path}: the file is corrupt or truncated ({e})") from None
 
 
@@ -174,9 +170,7 @@ def _check_size(header: ImageHeader, path: Path, limit: int, max_megapixels: flo
         )
 
 
-def load_image(
-    path: str | os.PathLike, max_megapixels: float = DEFAULT_MAX_MEGAPIXELS
-) -> Picture:
+def load_image(path: str | os.PathLike, max_megapixels: float = DEFAULT_MAX_MEGAPIXELS) -> Picture:
     """Read an image file: its pixels, upright, in its own bit depth, and its ICC profile.
 
     Pixels are uint8 or uint16 ``(H, W)`` / ``(H, W, C)`` arrays (float32 for float
@@ -217,8 +211,23 @@ def read_image(path: str | os.PathLike, max_megapixels: float = DEFAULT_MAX_MEGA
 
 
 def _orientation(im) -> int:
+    """The EXIF orientation (1 to 8), read without decoding any pixels.
+
+    ``im.getexif()`` would decode a whole PNG to look for an eXIf chunk after the pixels,
+    before the size is checked; the EXIF block read with the header is enough.
+    """
+    from PIL import Image
+
     try:
-        value = im.getexif().get(_ORIENTATION, 1)
+        if im.format == "TIFF":
+            exif = im.getexif()  # the tags were read with the header
+        else:
+            raw = im.info.get("exif")
+            if not raw:
+                return 1
+            exif = Image.Exif()
+            exif.load(raw)
+        value = exif.get(_ORIENTATION, 1)
     except Exception:  # a broken EXIF block must not make the picture unreadable
         return 1
     return value if isinstance(value, int) and 1 <= value <= 8 else 1

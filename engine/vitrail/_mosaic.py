@@ -8,7 +8,7 @@ from . import _optimize
 from ._pattern import Pattern
 from ._pixels import ImageError, from_working, to_working
 from ._progress import ProgressCallback, Reporter
-from ._render import render_mosaic
+from ._render import check_glass_shows, render_mosaic
 from ._schema import Params
 from ._voronoi import CpuBackend
 
@@ -137,5 +137,6 @@ def stained_glass(
 ) -> np.ndarray:
     """Optimise and render in one call; returns ``image``'s dtype and channel layout."""
     p = _params(params, overrides)
+    check_glass_shows(np.shape(image)[:2], p)  # before the work, not after it
     pattern = optimize(image, p, density=density, progress=progress)
     return render(pattern, p, like=image)

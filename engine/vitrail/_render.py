@@ -44,6 +44,7 @@ import numpy as np
 from . import _kernels
 from ._diagram import Diagram, clip_convex, voronoi_diagram
 from ._pattern import Pattern
+from ._pixels import ImageError
 from ._schema import Params, color_to_rgb
 
 __all__ = [
@@ -97,6 +98,22 @@ def lead_color_value(params: Params, channels: int) -> np.ndarray:
     return np.array([rgb @ _LUMA]) if channels == 1 else rgb
 
 
+def check_glass_shows(shape: tuple[int, int], params: Params) -> None:
+    """Raise :class:`~vitrail.ImageError` when the border lead would cover the whole image.
+
+    With ``border_lead``, lead ``lead_width`` px wide lines the image inside its border, so
+    an image no wider or taller than twice that comes out all lead (a 3x3 icon, a 1-pixel
+    line): a picture with no glass is refused, not drawn.
+    """
+    h, w = int(shape[0]), int(shape[1])
+    if params.border_lead and params.lead_width > 0 and min(h, w) <= 2 * params.lead_width:
+        raise ImageError(
+            f"the image is {w}x{h} pixels, and the border lead ({params.lead_width:g} px on "
+            "each side) would cover all of it; turn border_lead off (--no-border-lead), "
+            "make lead_width smaller, or use a larger image"
+        )
+
+
 def render_mosaic(
     pattern: Pattern,
     params: Params | None = None,
@@ -129,6 +146,8 @@ def render_mosaic(
     ------
     ValueError
         If ``scale`` is not a positive finite number.
+    ImageError
+        If the border lead would leave no glass (see :func:`check_glass_shows`).
 
     Examples
     --------
@@ -144,6 +163,7 @@ def render_mosaic(
     s = float(p.output_scale if scale is None else scale)
     if not np.isfinite(s) or s <= 0:
         raise ValueError(f"scale must be a positive number, not {scale!r}")
+    check_glass_shows(pattern.shape, p)
     d = voronoi_diagram(pattern.centres, pattern.shape) if diagram is None else diagram
     frame = _Frame(pattern, d, s)
     colors = pattern.colors.astype(np.float64)

@@ -146,8 +146,10 @@ def encode(a: np.ndarray, icc: bytes | None = None) -> bytes:
     extra_at = ifd_at + 2 + 12 * len(tags) + 4
     entries, extra = [], bytearray()
     for tag, kind, values in tags:
-        data = bytes(values) if kind == 7 else struct.pack(
-            "<" + {3: "H", 4: "I"}[kind] * len(values), *values
+        data = (
+            bytes(values)
+            if kind == 7
+            else struct.pack("<" + {3: "H", 4: "I"}[kind] * len(values), *values)
         )
         count = len(values)
         if len(data) <= 4:
