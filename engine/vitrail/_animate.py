@@ -28,7 +28,11 @@ length of the animation.
 from __future__ import annotations
 
 import multiprocessing
+import multiprocessing.connection
+import os
 import signal
+import sys
+import threading
 from collections import deque
 from collections.abc import Iterable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor, wait
@@ -355,9 +359,41 @@ def _render_task(
     return render_frame(sites, params, layout)
 
 
-def _ignore_interrupt() -> None:
+def _start_worker() -> None:
+    """Set up a worker process: it ignores Ctrl-C and ends when its parent dies."""
     # Ctrl-C reaches the whole process group; the parent handles it and stops the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
+
+
+def _die_with_parent() -> None:
+    """End this worker as soon as the process that started the pool is gone.
+
+    A worker waits on a queue whose other end it holds itself, so without this a parent
+    killed with ``kill -9`` (or by the OOM killer) left its workers, and through them the
+    forkserver and the resource tracker, running for good.  Two ways, so that it holds on
+    every platform: a thread waits on multiprocessing's sentinel of the parent (the end of
+    a pipe that only the parent holds open, on every start method and OS) and exits the
+    process when it closes; on Linux the kernel also sends SIGKILL when the forkserver,
+    this process's parent, ends (PR_SET_PDEATHSIG), which does not wait for the GIL.
+    """
+    parent = multiprocessing.parent_process()
+    if parent is None:
+        return
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            pr_set_pdeathsig = 1
+            ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # the watching thread still ends the process
+
+    def watch() -> None:
+        multiprocessing.connection.wait([parent.sentinel])
+        os._exit(1)  # nobody is left to take the results
+
+    threading.Thread(target=watch, name="vitrail-parent-watch", daemon=True).start()
 
 
 class _Inline:
@@ -383,9 +419,7 @@ class _Pool:
         # threads (a video decoder's, a host's) might hold locks.
         methods = multiprocessing.get_all_start_methods()
         context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-        self.executor = ProcessPoolExecutor(
-            workers, mp_context=context, initializer=_ignore_interrupt
-        )
+        self.executor = ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker)
 
     def submit(self, fn, *args) -> Future:
         return self.executor.submit(fn, *args)

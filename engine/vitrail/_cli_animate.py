@@ -7,14 +7,19 @@ by :func:`vitrail.cli.build_parser`.
 from __future__ import annotations
 
 import argparse
+import math
 import os
-import signal
+import shlex
 import sys
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 from ._animate import Animator, KeyFrames
+from ._budget import WORKER_BASE, available_memory, estimate, format_bytes
 from ._io import DEFAULT_MAX_MEGAPIXELS
+from ._pixels import ImageError
 from ._progress import Cancelled
+from ._render import check_glass_shows
 from ._schema import Params
 from ._sequence import (
     DEFAULT_RATE,
@@ -24,7 +29,18 @@ from ._sequence import (
     open_writer,
     rate_of,
 )
-from .cli import CliError, ProgressBar, _check_output, _given, add_schema_options
+from .cli import (
+    CliError,
+    ProgressBar,
+    Terminated,
+    _given,
+    _reason,
+    add_memory_option,
+    add_schema_options,
+    check_memory,
+    finite_positive,
+    note_long_job,
+)
 
 __all__ = ["add_parser", "run_animate"]
 
@@ -80,7 +96,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         type=int,
         metavar="N",
         default=None,
-        help=f"processes optimising key frames in parallel [all cores: {default_workers()}]",
+        help="processes optimising key frames in parallel, at most one a core and as many as "
+        f"the memory holds [all cores: {default_workers()}]",
     )
     a.add_argument(
         "--fps",
@@ -90,17 +107,23 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     a.add_argument(
         "--max-megapixels",
-        type=float,
+        type=finite_positive,
         default=DEFAULT_MAX_MEGAPIXELS,
         help="refuse larger frames (decompression-bomb guard) [%(default)s]",
     )
+    add_memory_option(a)
     a.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     add_schema_options(a)
     a.set_defaults(run=run_animate)
 
 
-def _frame_range(text: str | None, keys: KeyFrames) -> tuple[int, int | None]:
-    """``--frames A-B`` (or ``A-``) as (start, stop); stop None: to the end."""
+def _frame_range(text: str | None, keys: KeyFrames, exact: bool) -> tuple[int, int | None]:
+    """``--frames A-B`` (or ``A-``) as (start, stop); stop None: to the end.
+
+    ``exact``: the frame count is known for sure (image files), so a range past the last
+    frame is refused rather than cut short without a word; a video's count is only its
+    header's word, so there the range runs to the end of the stream, with a note.
+    """
     if not text:
         return keys.first, None
     head, dash, tail = text.partition("-")
@@ -111,6 +134,17 @@ def _frame_range(text: str | None, keys: KeyFrames) -> tuple[int, int | None]:
         start = stop = None
     if not dash or start is None:
         raise CliError(f"--frames {text}: write the range as A-B (e.g. 1-65) or A- (to the end)")
+    if keys.last is not None and stop is not None and stop > keys.last:
+        if exact:
+            raise CliError(
+                f"--frames {text}: the input has {keys.last - keys.first + 1} frames "
+                f"({keys.first}-{keys.last}); use {start}-{keys.last} or {start}-"
+            )
+        print(
+            f"vitrail: note: --frames {text}: the video's header says it has "
+            f"{keys.last - keys.first + 1} frames; going to its end",
+            file=sys.stderr,
+        )
     if keys.last is not None and stop is not None and stop >= keys.last:
         stop = None  # to the end: the last frame is always a key frame
     try:
@@ -120,38 +154,111 @@ def _frame_range(text: str | None, keys: KeyFrames) -> tuple[int, int | None]:
     return start, stop
 
 
-def run_animate(args: argparse.Namespace) -> int:
-    """Run ``vitrail animate``; returns the exit status."""
-    params = Params(**_given(args))
-    source = open_frames(args.inputs, max_megapixels=args.max_megapixels)
-    rate = rate_of(args.fps) if args.fps else (source.rate or DEFAULT_RATE)
-    # A video's frame count is the container's word for it; the stream decides, so the
-    # last frame is found when it arrives (it becomes a key frame either way).
-    count = source.count
-    last = FIRST + count - 1 if count is not None else None
-    keys = KeyFrames(params.key_every, FIRST, last)
-    start, stop = _frame_range(args.frames, keys)
-    workers = default_workers() if args.workers is None else args.workers
-    if workers < 1:
-        raise CliError(f"--workers {workers}: give at least 1")
-    inputs = source.paths if isinstance(source, ImageSequence) else [source.path]
-    _check_output(Path(args.output), inputs)
-    writer = open_writer(args.output, rate)
+def _workers(requested: int | None, budget, max_memory: float | None, quiet: bool) -> int:
+    """The worker count: as asked (default: every core), but no more than the cores and
+    the memory allow, with a note saying so when the request was cut."""
+    if requested is not None and requested < 1:
+        raise CliError(f"--workers {requested}: give at least 1")
+    cores = default_workers()
+    wanted = cores if requested is None else requested
+    room = available_memory() if max_memory is None else int(max_memory * 1e9)
+    each = WORKER_BASE + budget.bytes
+    by_memory = wanted if room is None else max(1, room // each)
+    workers = max(1, min(wanted, cores, by_memory))
+    if workers < wanted and not quiet:
+        why = []
+        if cores < wanted:
+            why.append(f"this machine has {cores} core{'s' * (cores > 1)}")
+        if by_memory < min(wanted, cores):
+            why.append(f"memory for {by_memory}: each needs about {format_bytes(each)}")
+        asked = f"--workers {requested}" if requested is not None else "workers"
+        print(f"vitrail: note: {asked}: using {workers} ({'; '.join(why)})", file=sys.stderr)
+    return workers
+
+
+def _check_not_inputs(output: str, writer, inputs: list[Path], planned: range) -> None:
+    taken = {p.resolve() for p in inputs}
     if isinstance(writer, ImageSequenceWriter):
-        planned = range(start, (stop if stop is not None else (last or start)) + 1)
-        taken = {p.resolve() for p in inputs}
         for index in planned:
             if writer.path_for(index).resolve() in taken:
                 raise CliError(
                     f"frame {index} would overwrite the input file {writer.path_for(index)}; "
                     "write the frames to another folder or name"
                 )
-    estimate = source.estimated_count()
-    end = stop if stop is not None else (FIRST + estimate - 1 if estimate else None)
+    elif Path(output).resolve() in taken:
+        raise CliError(f"refusing to overwrite the input file {output}; choose another output")
+
+
+def resume_command(argv: list[str], start: int, stop: int | None) -> str:
+    """The command line of this run with ``--frames start-[stop]`` in place of any other."""
+    kept, skip = [], False
+    for arg in argv:
+        if skip:
+            skip = False
+            continue
+        if arg == "--frames":
+            skip = True
+            continue
+        if arg.startswith("--frames="):
+            continue
+        kept.append(arg)
+    return shlex.join(["vitrail", *kept, "--frames", f"{start}-{'' if stop is None else stop}"])
+
+
+def run_animate(args: argparse.Namespace) -> int:
+    """Run ``vitrail animate``; returns the exit status."""
+    params = Params(**_given(args))
+    source = open_frames(args.inputs, max_megapixels=args.max_megapixels)
+    if isinstance(source, ImageSequence):
+        width, height, channels, depth = source.check()  # every frame alike, before work
+    else:
+        (width, height), channels, depth = source.size, 3, 1
+    rate = rate_of(args.fps) if args.fps else (source.rate or DEFAULT_RATE)
+    # A video's frame count is the container's word for it; the stream decides, so the
+    # last frame is found when it arrives (it becomes a key frame either way).
+    count = source.count
+    last = FIRST + count - 1 if count is not None else None
+    keys = KeyFrames(params.key_every, FIRST, last)
+    start, stop = _frame_range(args.frames, keys, exact=isinstance(source, ImageSequence))
+    check_glass_shows((height, width), params)
+    budget = estimate(width, height, params, decoded_bytes=width * height * channels * depth)
+    check_memory(budget, args.max_memory)
+    workers = _workers(args.workers, budget, args.max_memory, args.quiet)
+    inputs = source.paths if isinstance(source, ImageSequence) else [source.path]
+    planned = range(start, (stop if stop is not None else (last or start)) + 1)
+    estimate_count = source.estimated_count()
+    end = stop if stop is not None else (FIRST + estimate_count - 1 if estimate_count else None)
+    if end is not None:
+        n_keys = len(KeyFrames(params.key_every, start, end).keys(start, end))
+        note_long_job(budget, args.quiet, frames=math.ceil(n_keys / workers))
+    text = os.fspath(args.output)
+    for src in inputs:  # before open_writer, which makes the folder or the temporary file
+        if Path(text).resolve() == src.resolve():
+            raise CliError(f"refusing to overwrite the input file {src}; choose another output")
+    writer = open_writer(args.output, rate)
+    try:
+        _check_not_inputs(text, writer, inputs, planned)
+        writer.check(start, {1: "uint8", 2: "uint16", 4: "float32"}[depth], channels)
+    except BaseException:
+        writer.abort()
+        raise
     total = None if end is None else end - start + 1
     bar = ProgressBar(args.quiet)
     written = []
-    previous = _terminate_as_interrupt()
+    sequence = isinstance(writer, ImageSequenceWriter)
+
+    def kept() -> str:
+        """What stays on disk, and how to go on from there."""
+        if not (sequence and written):
+            return "nothing was written"
+        where = writer.path.parent
+        text = f"frames {written[0]}-{written[-1]} are complete in {where}"
+        done_to_end = last is not None and written[-1] >= (stop or last)
+        if done_to_end:
+            return text
+        resume = keys.previous_key(written[-1] + 1)
+        return text + f"; to go on from there: {resume_command(args.argv, resume, stop)}"
+
     try:
         with (
             writer,
@@ -179,40 +286,34 @@ def run_animate(args: argparse.Namespace) -> int:
             if index == start:
                 raise CliError(f"--frames {args.frames}: the input has no frame {start}")
             emit(animator.finish())
-    except (KeyboardInterrupt, Cancelled):
+    except (KeyboardInterrupt, Cancelled) as e:
         bar.done()
-        if isinstance(writer, ImageSequenceWriter) and written:
-            kept = f"frames {written[0]}-{written[-1]} are complete in {writer.path.parent}"
-        else:
-            kept = "nothing was written"
-        print(f"\nvitrail: interrupted; {kept}", file=sys.stderr)
+        how = "terminated" if isinstance(e, Terminated) else "interrupted"
+        print(f"\nvitrail: {how}; {kept()}", file=sys.stderr)
         return 130
-    finally:
-        _restore(previous)
+    except BrokenProcessPool:
+        bar.done()
+        print(
+            "\nvitrail: error: a worker process died (killed, or out of memory: fewer "
+            f"--workers need less); {kept()}",
+            file=sys.stderr,
+        )
+        return 1
+    except (OSError, MemoryError, ImageError) as e:
+        bar.done()
+        if isinstance(e, MemoryError):
+            reason = "out of memory (fewer --workers or a larger --cell-size need less)"
+        else:
+            reason = _reason(e) if isinstance(e, OSError) else str(e)
+        print(f"\nvitrail: error: {reason}; {kept()}", file=sys.stderr)
+        return 2 if isinstance(e, ImageError) else 1
     bar.done()
     if not args.quiet:
         final = KeyFrames(params.key_every, FIRST, written[-1])
         n_keys = len(final.keys(written[0], written[-1]))
-        where = writer.path.parent if isinstance(writer, ImageSequenceWriter) else writer.path
+        where = writer.path.parent if sequence else writer.path
         print(
             f"wrote {where} (frames {written[0]}-{written[-1]}: {len(written)} frames, "
             f"{n_keys} key frames, {float(rate):g} fps)"
         )
     return 0
-
-
-def _terminate_as_interrupt():
-    """Treat SIGTERM (a job queue cancelling the task) like Ctrl-C, so outputs are cleaned."""
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
-    try:
-        return signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread: leave signals alone
-        return None
-
-
-def _restore(previous) -> None:
-    if previous is not None:
-        signal.signal(signal.SIGTERM, previous)

@@ -21,7 +21,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import DEFAULT_MAX_MEGAPIXELS, RASTER_SUFFIXES, read_image, write_image
+from . import _janitor
+from ._io import (
+    DEFAULT_MAX_MEGAPIXELS,
+    RASTER_SUFFIXES,
+    check_encodable,
+    check_output_path,
+    probe_image,
+    read_image,
+    write_image,
+)
 from ._pixels import ImageError
 
 __all__ = [
@@ -107,6 +116,38 @@ class ImageSequence(FrameSource):
         self.rate = None
         self.max_megapixels = max_megapixels
 
+    def check(self) -> tuple[int, int, int, int]:
+        """Read every frame's header (nothing decoded): (width, height, channels, bytes
+        per sample) of the frames, all alike.
+
+        Raises
+        ------
+        ImageError
+            Naming the first frame whose size, channels or bit depth differs from the first
+            frame's, before any work (mixed 8- and 16-bit frames came out 8-bit).
+        """
+        first = None
+        for path in self.paths:
+            h = probe_image(path, self.max_megapixels)
+            shape = (h.height, h.width) if h.channels == 1 else (h.height, h.width, h.channels)
+            if first is None:
+                first = (path, shape, h)
+                continue
+            if shape != first[1]:
+                raise ImageError(
+                    f"{path} is {_size(shape)} but {first[0]} is {_size(first[1])}; "
+                    "every frame must have the same size and channels"
+                )
+            if h.bytes_per_sample != first[2].bytes_per_sample:
+                bits = {1: "8-bit", 2: "16-bit", 4: "32-bit float"}
+                raise ImageError(
+                    f"{path} is {bits[h.bytes_per_sample]} but {first[0]} is "
+                    f"{bits[first[2].bytes_per_sample]}; every frame must have the same bit "
+                    "depth (save them all as 16-bit to keep the most)"
+                )
+        h = first[2]
+        return h.width, h.height, h.channels, h.bytes_per_sample
+
     def frames(self, start: int = 0, stop: int | None = None) -> Iterator[np.ndarray]:
         first = None
         for path in self.paths[start:stop]:
@@ -141,6 +182,7 @@ class VideoFile(FrameSource):
                 rate = stream.average_rate or stream.guessed_rate or stream.base_rate
                 self.rate = Fraction(rate) if rate else None
                 self.count = int(stream.frames) or None
+                self.size = (int(stream.width), int(stream.height))
                 self._duration = container.duration  # microseconds, or None
         except av.error.FFmpegError as e:
             raise ImageError(f"{path}: not a video file PyAV can read ({e})") from None
@@ -241,6 +283,10 @@ class FrameWriter:
     def write(self, index: int, image: np.ndarray) -> None:
         raise NotImplementedError
 
+    def check(self, index: int, dtype, channels: int) -> None:
+        """Raise :class:`ImageError` unless frames of this layout can be written (before
+        any work); a single file was already tried by making its temporary file."""
+
     def close(self) -> None:
         """Finish the output (for a single file: put it in place)."""
 
@@ -290,6 +336,11 @@ class ImageSequenceWriter(FrameWriter):
             name = _PRINTF.sub(lambda m: f"%{m.group(1)}d" % index, name, count=1)
         return Path(folder) / name
 
+    def check(self, index: int, dtype, channels: int) -> None:
+        path = self.path_for(index)
+        check_output_path(path, RASTER_SUFFIXES)
+        check_encodable(path, dtype, channels)
+
     def write(self, index: int, image: np.ndarray) -> None:
         write_image(self.path_for(index), image)
 
@@ -327,20 +378,31 @@ class _SingleFile(FrameWriter):
                 break
             except FileExistsError:
                 continue
+            except OSError as e:  # name the output, not the hidden file
+                raise ImageError(
+                    f"cannot write {self.path} ({e.strerror}); choose another output"
+                ) from None
         self.tmp = tmp
         self.frames = 0
+        _janitor.watch(tmp)  # removed even if this process is killed outright
 
     def _commit(self) -> None:
         if self.frames == 0:
             self._remove()
             raise ImageError(f"{self.path}: no frames to write")
-        os.replace(self.tmp, self.path)
+        try:
+            os.replace(self.tmp, self.path)
+        except OSError as e:
+            self._remove()
+            raise OSError(e.errno, e.strerror, str(self.path)) from None
+        _janitor.forget(self.tmp)
 
     def _remove(self) -> None:
         try:
             self.tmp.unlink()
         except OSError:
             pass
+        _janitor.forget(self.tmp)
 
 
 class VideoWriter(_SingleFile):

@@ -6,17 +6,37 @@ Every parameter option is generated from :data:`vitrail.SCHEMA`.
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import signal
 import sys
 import time
 from importlib import resources
 from pathlib import Path
 
 from . import _mosaic
-from ._io import DEFAULT_MAX_MEGAPIXELS, read_image, write_image
+from ._budget import (
+    LONG_JOB_SECONDS,
+    Budget,
+    available_memory,
+    estimate,
+    format_bytes,
+    format_seconds,
+)
+from ._io import (
+    DEFAULT_MAX_MEGAPIXELS,
+    RASTER_SUFFIXES,
+    check_encodable,
+    check_output_path,
+    load_image,
+    probe_image,
+    read_image,
+    write_image,
+)
 from ._pattern import Pattern, SiteError
 from ._pixels import ImageError
 from ._progress import Cancelled
+from ._render import check_glass_shows
 from ._schema import SCHEMA, Param, ParamError, Params
 
 __all__ = ["main", "build_parser"]
@@ -108,12 +128,13 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
-def _check_output(path: Path, inputs: list[Path]) -> None:
+def _check_output(path: Path, inputs: list[Path], suffixes: set[str] | None = None) -> None:
+    """Refuse an output that names an input, has an unknown suffix (``suffixes``; None:
+    any) or cannot be written where it is: all before any work."""
     for src in inputs:
         if _same_file(path, src) or path.resolve() == src.resolve():
             raise CliError(f"refusing to overwrite the input file {src}; choose another output")
-    if not path.parent.exists():
-        raise CliError(f"the folder {path.parent} does not exist; create it first")
+    check_output_path(path, suffixes)
 
 
 def _check_distinct(outputs: dict[str, Path]) -> None:
@@ -127,46 +148,226 @@ def _check_distinct(outputs: dict[str, Path]) -> None:
                 raise CliError(f"{a} and {b} both name {pa}; give each its own name")
 
 
+def finite_positive(text: str) -> float:
+    """argparse type: a finite number above 0 (``nan`` and ``inf`` are no limit at all)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"{text} is not a finite number above 0")
+    return value
+
+
+def check_memory(budget: Budget, max_memory: float | None, workers: int = 1) -> None:
+    """Refuse a job whose estimated memory exceeds what is available, before it starts,
+    naming the option that brings it down (see :mod:`vitrail._budget`)."""
+    room = available_memory() if max_memory is None else int(max_memory * 1e9)
+    if room is None:
+        return
+    need = budget.bytes * workers
+    if need <= room:
+        return
+    where = "--max-memory" if max_memory is not None else "available"
+    head = (
+        f"this job needs about {format_bytes(need)} of memory but {format_bytes(room)} is "
+        f"{'allowed (--max-memory)' if where == '--max-memory' else 'available'}"
+    )
+    fixed = budget.bytes - {"input": budget.input_bytes, "cells": budget.cell_bytes,
+                            "output": budget.output_bytes}[budget.biggest()]  # fmt: skip
+    spare = room / workers - fixed
+    if workers > 1 and budget.bytes <= room:
+        fix = f"give fewer --workers (at most {max(1, room // budget.bytes)} fit)"
+    elif budget.biggest() == "output":
+        scale = math.sqrt(
+            max(spare, 0) / (budget.output_bytes / budget.output_pixels) / budget.pixels
+        )
+        fix = f"{budget.output_pixels / 1e6:,.0f} megapixels out; lower --output-scale" + (
+            f" to {math.floor(scale * 10) / 10:g} or less" if scale >= 0.1 else ""
+        )
+    elif budget.biggest() == "cells":
+        cells = int(max(spare, 0) / (budget.cell_bytes / budget.cells))
+        fix = f"{budget.cells:,} cells; raise --cell-size (or lower --cells)" + (
+            f" to at most about {cells:,} cells" if cells > 0 else ""
+        )
+    else:
+        fix = f"{budget.pixels / 1e6:,.0f} megapixels in; use a smaller image"
+    raise CliError(f"{head} ({fix}); nothing was written")
+
+
+def note_long_job(budget: Budget, quiet: bool, frames: int = 1) -> None:
+    """Say beforehand when a job will take long (``--cell-size 2`` on a large photo)."""
+    seconds = budget.seconds * frames
+    if quiet or seconds < LONG_JOB_SECONDS:
+        return
+    print(
+        f"vitrail: note: {budget.cells:,} cells on {budget.pixels / 1e6:.1f} megapixels is a "
+        f"long job ({format_seconds(seconds)} on one core, about {format_bytes(budget.bytes)} "
+        "of memory); a larger --cell-size (or fewer --cells) is much faster",
+        file=sys.stderr,
+    )
+
+
+class _Written:
+    """Which outputs a run has replaced, read from the files themselves.
+
+    A file counts as written when its identity (inode, time, size) differs from the one
+    it had before the run, so what is reported stays true whenever the run stopped, even
+    between the rename and the next line of Python.
+    """
+
+    def __init__(self, outputs: dict[str, Path]) -> None:
+        self.outputs = outputs
+        self.before = {flag: _identity(path) for flag, path in outputs.items()}
+
+    def flags(self) -> list[str]:
+        return [
+            flag
+            for flag, path in self.outputs.items()
+            if (now := _identity(path)) is not None and now != self.before[flag]
+        ]
+
+    def summary(self) -> str:
+        done = self.flags()
+        if not done:
+            return "nothing was written"
+        wrote = ", ".join(str(self.outputs[f]) for f in done)
+        rest = [str(self.outputs[f]) for f in self.outputs if f not in done]
+        return f"wrote {wrote}" + (f"; not written: {', '.join(rest)}" if rest else "")
+
+
+def _identity(path: Path):
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return (st.st_dev, st.st_ino, st.st_mtime_ns, st.st_size)
+
+
+_DTYPES = {1: "uint8", 2: "uint16", 4: "float32"}
+
+
 def run_mosaic(args: argparse.Namespace) -> int:
     src = Path(args.input)
     out = Path(args.output)
+    if args.sites and args.density:
+        raise CliError(
+            "--density does nothing with --sites: the layout's sites are refined where they "
+            "are, not placed again; drop --density, or --sites to place new sites"
+        )
     inputs = [src] + [Path(p) for p in (args.sites, args.density) if p]
     outputs = {"-o": out}
-    for flag, value in (("--save-sites", args.save_sites), ("--svg", args.svg),
-                        ("--pattern", args.pattern)):  # fmt: skip
+    for flag, value in (("--svg", args.svg), ("--pattern", args.pattern),
+                        ("--save-sites", args.save_sites)):  # fmt: skip
         if value:
             outputs[flag] = Path(value)
-    for target in outputs.values():
-        _check_output(target, inputs)
+    # Everything that can be known before the work is checked before it: the files, the
+    # outputs, the parameters, the sizes and the memory.
+    header = probe_image(src, args.max_megapixels)
+    for flag, target in outputs.items():
+        _check_output(target, inputs, RASTER_SUFFIXES | {".svg"} if flag == "-o" else None)
     _check_distinct(outputs)
-    image = read_image(src, args.max_megapixels)
+    if out.suffix.lower() != ".svg":
+        check_encodable(out, _DTYPES[header.bytes_per_sample], header.channels)
     given = _given(args)
+    layout = Pattern.load(args.sites) if args.sites else None
+    params = layout.params.replace(**given) if layout else Params(**given)
+    size = (header.height, header.width)
+    if layout is not None and tuple(layout.shape) != size:
+        raise ImageError(
+            f"{src} is {header.width}x{header.height} but the site layout {args.sites} was "
+            f"made for {layout.shape[1]}x{layout.shape[0]}; use the image the sites belong to"
+        )
+    extra = 0
+    if args.density:
+        dh = probe_image(args.density, args.max_megapixels)
+        if (dh.height, dh.width) != size:
+            raise ImageError(
+                f"the density map {args.density} is {dh.width}x{dh.height} but {src} is "
+                f"{header.width}x{header.height}; give a density map of the same size"
+            )
+        extra = dh.decoded_bytes
+    check_glass_shows(size, params)
+    budget = estimate(
+        header.width,
+        header.height,
+        params,
+        decoded_bytes=header.decoded_bytes + extra,
+        cells=len(layout) if layout is not None else None,
+    )
+    check_memory(budget, args.max_memory)
+    note_long_job(budget, args.quiet)
+
+    written = _Written(outputs)
     bar = ProgressBar(args.quiet)
-    if args.sites:
-        layout = Pattern.load(args.sites)
-        params = layout.params.replace(**given)
-        pattern = _mosaic.refine(image, layout, params, progress=bar)
-    else:
-        params = Params(**given)
-        density = None
-        if args.density:
-            density = read_image(args.density, args.max_megapixels)
-        pattern = _mosaic.optimize(image, params, density=density, progress=bar)
-    bar("rendering", 0.0)
-    if out.suffix.lower() == ".svg":
-        _write_svg(out, pattern, params, cutting=False)
-    else:
-        write_image(out, _mosaic.render(pattern, params, like=image))
-    if args.svg:
-        _write_svg(Path(args.svg), pattern, params, cutting=False)
-    if args.pattern:
-        _write_svg(Path(args.pattern), pattern, params, cutting=True)
-    if args.save_sites:
-        pattern.save(args.save_sites)
+    try:
+        picture = load_image(src, args.max_megapixels)
+        image = picture.pixels
+        if layout is not None:
+            pattern = _mosaic.refine(image, layout, params, progress=bar)
+        else:
+            density = read_image(args.density, args.max_megapixels) if args.density else None
+            pattern = _mosaic.optimize(image, params, density=density, progress=bar)
+        bar("rendering", 0.0)
+        icc = picture.icc_profile
+
+        def main_output() -> None:
+            if out.suffix.lower() == ".svg":
+                _write_svg(out, pattern, params, cutting=False)
+            else:
+                write_image(out, _mosaic.render(pattern, params, like=image), icc_profile=icc)
+
+        steps = {
+            "-o": main_output,
+            "--svg": lambda: _write_svg(outputs["--svg"], pattern, params, cutting=False),
+            "--pattern": lambda: _write_svg(outputs["--pattern"], pattern, params, cutting=True),
+            "--save-sites": lambda: pattern.save(outputs["--save-sites"]),
+        }
+        failed = []
+        for flag in outputs:
+            try:
+                steps[flag]()
+            except (OSError, ImageError) as e:
+                if flag == "-o":
+                    raise
+                failed.append(f"{flag} {outputs[flag]}: {_reason(e)}")
+    except Terminated:
+        bar.done()
+        print(f"\nvitrail: terminated; {written.summary()}", file=sys.stderr)
+        return 130
+    except (KeyboardInterrupt, Cancelled):
+        bar.done()
+        print(f"\nvitrail: interrupted; {written.summary()}", file=sys.stderr)
+        return 130
+    except MemoryError:
+        print(f"\nvitrail: error: {_OUT_OF_MEMORY}; {written.summary()}", file=sys.stderr)
+        return 1
+    except OSError as e:
+        print(f"\nvitrail: error: {_reason(e)}; {written.summary()}", file=sys.stderr)
+        return 1
     bar.done()
+    if failed:
+        print(
+            f"\nvitrail: error: could not write {'; '.join(failed)}; {written.summary()}",
+            file=sys.stderr,
+        )
+        return 1
     if not args.quiet:
         print(f"wrote {out} ({len(pattern)} cells)")
     return 0
+
+
+_OUT_OF_MEMORY = (
+    "not enough memory for this image (the engine needs about 150 bytes a pixel); use a "
+    "smaller image or fewer cells"
+)
+
+
+def _reason(e: BaseException) -> str:
+    """An OSError as ``path: reason``, naming the file the user gave."""
+    if isinstance(e, OSError) and e.strerror:
+        return f"{e.filename}: {e.strerror}" if e.filename else e.strerror
+    return str(e)
 
 
 def _write_svg(path: Path, pattern: Pattern, params: Params, *, cutting: bool) -> None:
@@ -181,7 +382,8 @@ def _write_svg(path: Path, pattern: Pattern, params: Params, *, cutting: bool) -
 def run_demo(args: argparse.Namespace) -> int:
     sample = resources.files("vitrail") / "data" / "chelsea.png"
     out = Path(args.output)
-    _check_output(out, [])
+    _check_output(out, [], RASTER_SUFFIXES)
+    check_encodable(out, "uint8", 3)
     with resources.as_file(sample) as path:
         image = read_image(path)
     bar = ProgressBar(args.quiet)
@@ -225,10 +427,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     m.add_argument(
         "--max-megapixels",
-        type=float,
+        type=finite_positive,
         default=DEFAULT_MAX_MEGAPIXELS,
         help="refuse larger images (decompression-bomb guard) [%(default)s]",
     )
+    add_memory_option(m)
     m.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     add_schema_options(m, skip_groups=("animation",))
     m.set_defaults(run=run_mosaic)
@@ -245,9 +448,42 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def add_memory_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--max-memory",
+        type=finite_positive,
+        metavar="GB",
+        default=None,
+        help="refuse jobs estimated to need more memory than this, in GB [the memory "
+        "available when the job starts]",
+    )
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (a job queue cancelling the task, ``kill``): cleaned up like Ctrl-C."""
+
+
+def _terminate_as_interrupt():
+    def handler(signum, frame):
+        raise Terminated
+
+    try:
+        return signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread: leave signals alone
+        return None
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run the ``vitrail`` command; returns the exit status.
+
+    0: done; 1: it failed while running (a file could not be written, out of memory, a
+    worker died); 2: what was asked cannot work (a bad option, file or parameter: the
+    message says what to change); 130: interrupted (Ctrl-C, SIGTERM).
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
+    previous = _terminate_as_interrupt()
     try:
         return args.run(args)
     except (ParamError, SiteError, ImageError, CliError) as e:
@@ -256,19 +492,21 @@ def main(argv: list[str] | None = None) -> int:
     except Cancelled:
         print("\nvitrail: cancelled; nothing was written", file=sys.stderr)
         return 130
+    except Terminated:
+        print("\nvitrail: terminated; nothing was written", file=sys.stderr)
+        return 130
     except KeyboardInterrupt:
         print("\nvitrail: interrupted; nothing was written", file=sys.stderr)
         return 130
     except MemoryError:
-        print(
-            "\nvitrail: error: not enough memory for this image (the engine needs about "
-            "150 bytes a pixel); use a smaller image or fewer cells; nothing was written",
-            file=sys.stderr,
-        )
+        print(f"\nvitrail: error: {_OUT_OF_MEMORY}; nothing was written", file=sys.stderr)
         return 1
     except OSError as e:
-        print(f"\nvitrail: error: {e}", file=sys.stderr)
+        print(f"\nvitrail: error: {_reason(e)}", file=sys.stderr)
         return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover
