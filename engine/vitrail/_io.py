@@ -317,14 +317,14 @@ def check_output_path(path: str | os.PathLike, suffixes: set[str] | None = None)
     (and removing) a small file in it, which also catches read-only mounts and ACLs.
     """
     path = Path(path)
+    if path.is_dir():
+        raise ImageError(f"{path} is a folder; give a file name")
     suffix = path.suffix.lower()
     if suffixes is not None and suffix not in suffixes:
         raise ImageError(
             f"{path}: unknown image type {suffix or '(none)'}; use one of "
             + ", ".join(sorted(suffixes))
         )
-    if path.is_dir():
-        raise ImageError(f"{path} is a folder; give a file name")
     folder = path.parent
     if not folder.exists():
         for above in folder.parents:

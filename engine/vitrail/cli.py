@@ -330,7 +330,8 @@ def run_mosaic(args: argparse.Namespace) -> int:
             except (OSError, ImageError) as e:
                 if flag == "-o":
                     raise
-                failed.append(f"{flag} {outputs[flag]}: {_reason(e)}")
+                why = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
+                failed.append(f"{flag} {outputs[flag]} ({why})")
     except Terminated:
         bar.done()
         print(f"\nvitrail: terminated; {written.summary()}", file=sys.stderr)
