@@ -300,3 +300,38 @@ def test_render_with_backend_gl_draws_on_the_gpu(dev, shapes):
     out_cpu = vitrail.render(pattern, backend="cpu", like=img)
     assert out_gl.shape == img.shape and out_gl.dtype == np.uint8
     assert 0 < np.mean(out_gl != out_cpu) < 0.3  # anti-aliasing only
+
+
+def test_any_thread_can_use_the_gl_backend(dev, shapes):
+    """Issue 16: a GL context is current in one thread only; Blender's operator runs the
+    engine in a worker thread, where it failed with 'cannot create buffer'."""
+    import threading
+
+    from vitrail.gl import _device
+
+    img = (shapes * 255).astype(np.uint8)
+    params = vitrail.Params(cell_size=8, global_iterations=3, local_sweeps=2, backend="gl")
+    expected = vitrail.optimize(img, params)
+    expected_image = vitrail.render(expected, params)
+    results, errors, leftover = {}, [], []
+
+    def work(k):
+        try:
+            pattern = vitrail.optimize(img, params)
+            results[k] = (pattern, vitrail.render(pattern, params))
+            leftover.append(getattr(_device._local, "device", None))
+        except Exception as e:  # reported below, with the thread's message
+            errors.append(repr(e))
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    assert sorted(results) == [0, 1, 2]
+    for pattern, image in results.values():
+        np.testing.assert_array_equal(pattern.xy, expected.xy)
+        np.testing.assert_array_equal(image, expected_image)
+    assert leftover == [None, None, None]  # each thread released the context it made
+    assert gl.device() is dev  # and the main thread's device is untouched

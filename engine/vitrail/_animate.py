@@ -255,10 +255,11 @@ def optimize_key_frame(image: np.ndarray, sites: np.ndarray, params: Params) -> 
         Site i has ID i, so IDs match across key frames.
     """
     color, alpha, _ = to_working(image)
-    backend = _mosaic._backend(params)
-    return _optimize.generate_from(
-        color, alpha, sites, params, backend, Reporter(None), steadiness=params.steadiness
-    )
+    with _mosaic._gl_thread(params):
+        backend = _mosaic._backend(params)
+        return _optimize.generate_from(
+            color, alpha, sites, params, backend, Reporter(None), steadiness=params.steadiness
+        )
 
 
 def interpolate(a: Pattern, b: Pattern, t: float) -> FrameSites:

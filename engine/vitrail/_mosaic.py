@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
+
 import numpy as np
 
 from . import _optimize
@@ -20,6 +23,19 @@ def _params(params: Params | None, overrides: dict) -> Params:
     if not isinstance(p, Params):
         raise TypeError(f"params must be a vitrail.Params, not {type(p).__name__}")
     return p.replace(**overrides) if overrides else p
+
+
+@contextlib.contextmanager
+def _gl_thread(params: Params) -> Iterator[None]:
+    """The block of work that may use GL: in a thread other than the main one, the
+    thread's own GL context is released when the block ends (see vitrail.gl)."""
+    if params.backend == "cpu":
+        yield
+        return
+    from .gl import thread_scope
+
+    with thread_scope():
+        yield
 
 
 def _backend(params: Params):
@@ -67,7 +83,8 @@ def optimize(
     """
     p = _params(params, overrides)
     color, alpha, _ = to_working(image)
-    return _optimize.generate(color, alpha, p, _backend(p), Reporter(progress), density=density)
+    with _gl_thread(p):
+        return _optimize.generate(color, alpha, p, _backend(p), Reporter(progress), density=density)
 
 
 def refine(
@@ -87,7 +104,8 @@ def refine(
             f"the image is {color.shape[1]}x{color.shape[0]} but the site layout was made for "
             f"{pattern.shape[1]}x{pattern.shape[0]}; use the image the sites belong to"
         )
-    return _optimize.refine(color, alpha, pattern, p, _backend(p), Reporter(progress))
+    with _gl_thread(p):
+        return _optimize.refine(color, alpha, pattern, p, _backend(p), Reporter(progress))
 
 
 def flat_image(pattern: Pattern) -> tuple[np.ndarray, np.ndarray | None]:
@@ -118,7 +136,8 @@ def render(
     if p.backend == "gl":  # effects on the GPU; auto keeps the CPU's exact seams
         from .gl import render_effects
 
-        color, alpha = render_effects(pattern, p, p.output_scale)
+        with _gl_thread(p):
+            color, alpha = render_effects(pattern, p, p.output_scale)
     else:
         color, alpha = render_mosaic(pattern, p, p.output_scale)
     if like is not None:

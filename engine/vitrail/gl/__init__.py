@@ -6,7 +6,7 @@ Importing this package does not import moderngl; making a context does.
 from ._backend import GlBackend
 from ._choose import choose_backend, render_effects
 from ._context import GlUnavailable, create_context
-from ._device import device, release_device
+from ._device import device, release_device, thread_scope
 from ._render import render_mosaic
 
 __all__ = [
@@ -18,4 +18,5 @@ __all__ = [
     "release_device",
     "render_effects",
     "render_mosaic",
+    "thread_scope",
 ]

@@ -1,13 +1,16 @@
-"""The process's GL device: one context, its compiled programs, and its limits."""
+"""GL devices: a context, its compiled programs and its limits, one per thread using GL."""
 
 from __future__ import annotations
 
 import atexit
+import contextlib
+import threading
+from collections.abc import Iterator
 from typing import Any
 
 from ._context import GlUnavailable, Resources, create_context
 
-__all__ = ["Device", "device", "release_device"]
+__all__ = ["Device", "device", "release_device", "thread_scope"]
 
 
 class Device:
@@ -49,30 +52,76 @@ class Device:
         self.ctx.release()
 
 
+# A GL context is current in one thread only: the one that made it.  The main thread
+# keeps one device for the process; any other thread (Blender runs operators in a worker
+# thread, a host may use a thread pool) gets a device of its own, made on first use and
+# released when its outermost :func:`thread_scope` ends (or by release_device()).
 _device: Device | None = None
 _failure: GlUnavailable | None = None
+_local = threading.local()
+
+
+def _in_main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+def _make() -> Device:
+    global _failure
+    if _failure is not None:
+        raise _failure
+    try:
+        return Device(create_context())
+    except GlUnavailable as e:
+        _failure = e  # no EGL here is no EGL in any thread
+        raise
 
 
 def device() -> Device:
-    """The shared device, made on first use; raises :class:`GlUnavailable` (remembered)."""
-    global _device, _failure
-    if _device is None:
-        if _failure is not None:
-            raise _failure
-        try:
-            _device = Device(create_context())
-        except GlUnavailable as e:
-            _failure = e
-            raise
-    return _device
+    """This thread's device, made on first use; raises :class:`GlUnavailable` (remembered).
+
+    The main thread's device lasts until :func:`release_device` or the end of the
+    process; another thread's lasts until the end of its outermost :func:`thread_scope`.
+    """
+    global _device
+    if _in_main_thread():
+        if _device is None:
+            _device = _make()
+        return _device
+    dev = getattr(_local, "device", None)
+    if dev is None:
+        dev = _local.device = _make()
+    return dev
 
 
 def release_device() -> None:
-    """Release the shared device (it is made again on next use)."""
+    """Release this thread's device (it is made again on next use)."""
     global _device
-    if _device is not None:
-        _device.release()
-        _device = None
+    if _in_main_thread():
+        if _device is not None:
+            _device.release()
+            _device = None
+        return
+    dev = getattr(_local, "device", None)
+    if dev is not None:
+        _local.device = None
+        dev.release()
+
+
+@contextlib.contextmanager
+def thread_scope() -> Iterator[None]:
+    """A block of GL work: outside the main thread, the thread's device (if the block made
+    one) is released when the outermost block ends, in the thread it is current in."""
+    if _in_main_thread():
+        yield
+        return
+    depth = getattr(_local, "depth", 0)
+    _local.depth = depth + 1
+    try:
+        yield
+    finally:
+        _local.depth = depth
+        if depth == 0:
+            release_device()
 
 
 atexit.register(release_device)
