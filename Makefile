@@ -54,6 +54,7 @@ bench: venv
 	$(PYTHON) bench/bench_fidelity.py
 	$(PYTHON) bench/bench_effects.py
 	$(PYTHON) bench/bench_gpu.py --quick
+	$(PYTHON) bench/bench_reliability.py
 
 lint: venv
 	$(BIN)/ruff check engine tests bench gimp_plugin blender_addon packaging

@@ -625,3 +625,12 @@ def test_kill_9_of_animate_leaves_no_process_and_no_part_file(tmp_path, frames):
     finally:
         if run.poll() is None:
             run.kill()
+
+
+def test_python_m_vitrail_cli_gives_one_line_too(tmp_path, frames):
+    """Run as ``python -m vitrail.cli``, an animate error was a traceback (two CliErrors)."""
+    cmd = [sys.executable, "-m", "vitrail.cli", "animate", str(frames), "-o", f"{tmp_path}/o/",
+           "--frames", "1-100", "-q"]  # fmt: skip
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2
+    assert "Traceback" not in run.stderr and "the input has 9 frames" in run.stderr

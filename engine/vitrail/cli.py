@@ -192,7 +192,7 @@ def check_memory(budget: Budget, max_memory: float | None, workers: int = 1) -> 
         )
     else:
         fix = f"{budget.pixels / 1e6:,.0f} megapixels in; use a smaller image"
-    raise CliError(f"{head} ({fix}); nothing was written")
+    raise CliError(f"{head} ({fix}; --max-memory overrides the estimate); nothing was written")
 
 
 def note_long_job(budget: Budget, quiet: bool, frames: int = 1) -> None:
@@ -511,4 +511,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    # Run as ``python -m vitrail.cli``, this file is ``__main__``, and _cli_animate imports
+    # ``vitrail.cli`` a second time: its CliError would not be this one's.  So the package's
+    # own module runs the command.
+    from vitrail.cli import main as package_main
+
+    sys.exit(package_main())
