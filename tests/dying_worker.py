@@ -6,6 +6,7 @@ find it (tests/ is on their sys.path as on the parent's).
 
 import os
 import signal
+import time
 
 from vitrail import _animate
 
@@ -15,5 +16,6 @@ MARK = 251
 
 def optimize_or_die(image, sites, params):
     if int(image.reshape(-1)[0]) == MARK:
+        time.sleep(1.0)  # usually lets the first frames be written first; either way works
         os.kill(os.getpid(), signal.SIGKILL)
     return _animate.optimize_key_frame(image, sites, params)

@@ -7,6 +7,7 @@ result; it checks the one clear outcome that replaces it.
 import glob
 import json
 import os
+import shlex
 import signal
 import struct
 import subprocess
@@ -558,16 +559,46 @@ def test_a_dead_worker_is_one_line_and_keeps_the_finished_frames(
     for p in out.glob("frame_*.png"):
         assert read_image(p).shape == (H, W, 3)  # whole files, none half-written
     assert not [p for p in out.iterdir() if ".part" in p.name]
-    if kept:
-        assert f"frames 1-{kept[-1]} are complete in {out}" in line
+    if not kept:  # the worker died before any frame was finished
+        assert line.endswith("nothing was written; the same command starts again")
+        return
+    assert f"frames 1-{kept[-1]} are complete in {out}" in line
     resume = line.split("to go on from there: ")[-1]
-    assert "--frames" in resume and resume.startswith("vitrail animate ")
-    # The command it gives finishes the job, once the worker no longer dies.
+    assert resume.startswith("vitrail animate ") and "--frames" in resume
     monkeypatch.setattr(_animate, "_optimize_task", _animate.optimize_key_frame)
-    import shlex
-
     assert main(shlex.split(resume)[1:]) == 0
     assert sorted(int(p.stem.split("_")[1]) for p in out.glob("frame_*.png")) == list(range(1, 10))
+
+
+def test_an_interrupted_sequence_gives_the_command_that_goes_on(
+    tmp_path, frames, monkeypatch, capsys
+):
+    from vitrail import _animate
+
+    whole = tmp_path / "whole"
+    argv = ["animate", str(frames), "--key-every", "2", "--workers", "1", *ANIM]
+    assert main([*argv, "-o", f"{whole}/"]) == 0
+    real = _animate.Animator.push
+
+    def push(self, index, image):
+        if index == 7:
+            raise KeyboardInterrupt
+        return real(self, index, image)
+
+    monkeypatch.setattr(_animate.Animator, "push", push)
+    out = tmp_path / "o"
+    assert main([*argv, "-o", f"{out}/"]) == 130
+    line = err_line(capsys)
+    assert f"interrupted; frames 1-5 are complete in {out}; to go on from there: " in line
+    resume = line.split("to go on from there: ")[-1]
+    assert resume.endswith("--frames 5-")
+    monkeypatch.setattr(_animate.Animator, "push", real)
+    assert main(shlex.split(resume)[1:]) == 0
+    got = {p.name: read_image(p) for p in out.glob("*.png")}
+    want = {p.name: read_image(p) for p in whole.glob("*.png")}
+    assert sorted(got) == sorted(want) and len(got) == 9
+    for name in want:
+        np.testing.assert_array_equal(got[name], want[name])
 
 
 def _descendants(pid):
@@ -634,3 +665,12 @@ def test_python_m_vitrail_cli_gives_one_line_too(tmp_path, frames):
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert run.returncode == 2
     assert "Traceback" not in run.stderr and "the input has 9 frames" in run.stderr
+
+
+def test_workers_are_capped_by_the_memory(tmp_path, frames, capsys):
+    out = tmp_path / "o"
+    argv = ["animate", str(frames), "-o", f"{out}/", "--workers", "2", "--key-every", "4"]
+    assert main([*argv, "--max-memory", "0.3", *ANIM[:-1]]) == 0  # room for one worker
+    err = capsys.readouterr().err
+    assert "vitrail: note: --workers 2: using 1 (" in err and "memory for 1" in err
+    assert len(list(out.glob("*.png"))) == 9

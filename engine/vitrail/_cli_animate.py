@@ -249,8 +249,8 @@ def run_animate(args: argparse.Namespace) -> int:
 
     def kept() -> str:
         """What stays on disk, and how to go on from there."""
-        if not (sequence and written):
-            return "nothing was written"
+        if not written:
+            return "nothing was written" + ("; the same command starts again" if sequence else "")
         where = writer.path.parent
         text = f"frames {written[0]}-{written[-1]} are complete in {where}"
         done_to_end = last is not None and written[-1] >= (stop or last)

@@ -133,6 +133,7 @@ def render(
     is given, an array in ``like``'s dtype and channel layout.
     """
     p = _params(params if params is not None else pattern.params, overrides)
+    check_glass_shows(pattern.shape, p)
     if p.backend == "gl":  # effects on the GPU; auto keeps the CPU's exact seams
         from .gl import render_effects
 

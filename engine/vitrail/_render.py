@@ -146,9 +146,6 @@ def render_mosaic(
     ------
     ValueError
         If ``scale`` is not a positive finite number.
-    ImageError
-        If the border lead would leave no glass (see :func:`check_glass_shows`).
-
     Examples
     --------
     >>> import numpy as np, vitrail
@@ -163,7 +160,6 @@ def render_mosaic(
     s = float(p.output_scale if scale is None else scale)
     if not np.isfinite(s) or s <= 0:
         raise ValueError(f"scale must be a positive number, not {scale!r}")
-    check_glass_shows(pattern.shape, p)
     d = voronoi_diagram(pattern.centres, pattern.shape) if diagram is None else diagram
     frame = _Frame(pattern, d, s)
     colors = pattern.colors.astype(np.float64)

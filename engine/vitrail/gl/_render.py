@@ -6,13 +6,7 @@ import numpy as np
 
 from .._diagram import voronoi_diagram
 from .._pattern import Pattern
-from .._render import (
-    _corner_noise,
-    _half_widths,
-    check_glass_shows,
-    lead_color_value,
-    output_shape,
-)
+from .._render import _corner_noise, _half_widths, lead_color_value, output_shape
 from .._schema import Params
 from ._context import Resources
 from ._device import Device, device
@@ -56,7 +50,6 @@ def render_mosaic(
     s = float(p.output_scale if scale is None else scale)
     if not np.isfinite(s) or s <= 0:
         raise ValueError(f"scale must be a positive number, not {scale!r}")
-    check_glass_shows(pattern.shape, p)
     dev = device() if dev is None else dev
     ctx = dev.ctx
     d = voronoi_diagram(pattern.centres, pattern.shape)
