@@ -200,6 +200,8 @@ def load_image(path: str | os.PathLike, max_megapixels: float = DEFAULT_MAX_MEGA
                     pixels = _from_pil(im)
             else:
                 pixels = _from_pil(im)
+        except ImageError:
+            raise  # already says what is wrong (an ImageError is a ValueError)
         except (OSError, SyntaxError, ValueError, struct.error, zlib.error, EOFError) as e:
             raise ImageError(f"{path}: the file is corrupt or truncated ({e})") from None
     return Picture(_upright(pixels, orientation), icc)
