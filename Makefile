@@ -56,6 +56,7 @@ bench: venv
 	$(PYTHON) bench/bench_fidelity.py
 	$(PYTHON) bench/bench_effects.py
 	$(PYTHON) bench/bench_gpu.py --quick
+	$(PYTHON) bench/bench_reliability.py
 
 ## make docs: the API reference from the numpydoc docstrings (Sphinx autodoc + napoleon) in
 ## build/docs/; any warning fails the build.

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -10,7 +12,7 @@ from . import _optimize
 from ._pattern import Pattern
 from ._pixels import ImageError, from_working, to_working
 from ._progress import ProgressCallback, Reporter
-from ._render import render_mosaic
+from ._render import check_glass_shows, render_mosaic
 from ._schema import ParamError, Params
 from ._voronoi import CpuBackend
 
@@ -35,6 +37,18 @@ def _gl():
         if e.name != name:  # vitrail.gl is there but something it imports is not
             raise
         return None
+
+
+@contextlib.contextmanager
+def _gl_thread(params: Params) -> Iterator[None]:
+    """The block of work that may use GL: in a thread other than the main one, the
+    thread's own GL context is released when the block ends (see vitrail.gl)."""
+    gl = None if params.backend == "cpu" else _gl()
+    if gl is None:
+        yield
+        return
+    with gl.thread_scope():
+        yield
 
 
 def _backend(params: Params):
@@ -91,7 +105,8 @@ def optimize(
     """
     p = _params(params, overrides)
     color, alpha, _ = to_working(image)
-    return _optimize.generate(color, alpha, p, _backend(p), Reporter(progress), density=density)
+    with _gl_thread(p):
+        return _optimize.generate(color, alpha, p, _backend(p), Reporter(progress), density=density)
 
 
 def refine(
@@ -111,7 +126,8 @@ def refine(
             f"the image is {color.shape[1]}x{color.shape[0]} but the site layout was made for "
             f"{pattern.shape[1]}x{pattern.shape[0]}; use the image the sites belong to"
         )
-    return _optimize.refine(color, alpha, pattern, p, _backend(p), Reporter(progress))
+    with _gl_thread(p):
+        return _optimize.refine(color, alpha, pattern, p, _backend(p), Reporter(progress))
 
 
 def flat_image(pattern: Pattern) -> tuple[np.ndarray, np.ndarray | None]:
@@ -139,11 +155,13 @@ def render(
     is given, an array in ``like``'s dtype and channel layout.
     """
     p = _params(params if params is not None else pattern.params, overrides)
+    check_glass_shows(pattern.shape, p)
     if p.backend == "gl":  # effects on the GPU; auto keeps the CPU's exact seams
         gl = _gl()
         if gl is None:
             raise ParamError(_NO_GL)
-        color, alpha = gl.render_effects(pattern, p, p.output_scale)
+        with _gl_thread(p):
+            color, alpha = gl.render_effects(pattern, p, p.output_scale)
     else:
         color, alpha = render_mosaic(pattern, p, p.output_scale)
     if like is not None:
@@ -162,5 +180,6 @@ def stained_glass(
 ) -> np.ndarray:
     """Optimise and render in one call; returns ``image``'s dtype and channel layout."""
     p = _params(params, overrides)
+    check_glass_shows(np.shape(image)[:2], p)  # before the work, not after it
     pattern = optimize(image, p, density=density, progress=progress)
     return render(pattern, p, like=image)
