@@ -234,7 +234,15 @@ def test_environment_tags_and_engine_locations():
 
 
 def test_gimp_docs_describe_every_option():
+    """The README's GIMP section has a row for every option the dialog shows, and names
+    the ones it leaves out."""
+    from vitrail_gimp import layout
+
     docs = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    shown = {a.name for a in layout.shown(FILTER_ARGS)}
     for a in FILTER_ARGS:
-        missing = f"README.md (GIMP section) lacks {a.label}"
-        assert f"| {a.label} |" in docs or a.group == "animation", missing
+        if a.name in shown:
+            assert f"| {a.label} |" in docs, f"README.md (GIMP section) lacks {a.label}"
+        elif a.kind != "path":
+            name = a.label.split(" (")[0]  # without its unit
+            assert f"*{name}*" in docs, f"README.md does not say {name} is left out"
