@@ -23,6 +23,7 @@ from gi.repository import Gimp, GLib  # noqa: E402
 sys.path.insert(0, os.path.dirname(os.path.realpath(__file__)))
 
 from vitrail_gimp import arguments, i18n, regions, results  # noqa: E402
+from vitrail_gimp.i18n import N_, _  # noqa: E402
 from vitrail_gimp.progress import FILTER_STAGES, REFINE_STAGES, Progress  # noqa: E402
 
 import vitrail  # noqa: E402  (lazy: the schema and the contract need no numpy)
@@ -36,8 +37,9 @@ MENU = "<Image>/Filters/Artistic"
 
 FILTER_ARGUMENTS = arguments.engine_arguments(vitrail.SCHEMA) + arguments.HOST_ARGUMENTS
 REFINE_ARGUMENTS = arguments.REFINE_ARGUMENTS
-FILTER_TITLE = "Stained Glass (Voronoi)"
-REFINE_TITLE = "Refine Stained Glass from Path"
+# Translated where shown (the language is the user's, read when the plug-in runs).
+FILTER_TITLE = N_("Stained Glass (Voronoi)")
+REFINE_TITLE = N_("Refine Stained Glass from Path")
 
 
 def _result(procedure, status, message=None):
@@ -75,8 +77,10 @@ def _filter_options(config):
     options = arguments.host_values(FILTER_ARGUMENTS, get)
     if params.output_scale != 1.0 and options["output"] != "new-image":
         raise regions.CallingError(
-            f"Output scale {params.output_scale:g} makes the mosaic a different size "
-            "from the layer; choose Result: In a new image, or set Output scale to 1."
+            _(
+                "Output scale {scale:g} makes the mosaic a different size "
+                "from the layer; choose Result: In a new image, or set Output scale to 1."
+            ).format(scale=params.output_scale)
         )
     return params, options
 
@@ -105,7 +109,7 @@ def _preview_for(image, drawables):
             box,
             lambda options: regions.density_channel(image, options),
         )
-        params, _ = _filter_options(config)
+        params = _filter_options(config)[0]
         preview.zoom_to_cells(params)
         return preview
 
@@ -120,7 +124,7 @@ def run_filter(procedure, run_mode, image, drawables, config, data):
 
         factory = _preview_for(image, drawables)
         ran = dialog.run(
-            procedure, config, FILTER_ARGUMENTS, FILTER_TITLE, BINARY, factory, presets=True
+            procedure, config, FILTER_ARGUMENTS, _(FILTER_TITLE), BINARY, factory, presets=True
         )
         if not ran:
             return _result(procedure, Gimp.PDBStatusType.CANCEL)
@@ -131,7 +135,9 @@ def run_filter(procedure, run_mode, image, drawables, config, data):
     try:
         params, options = _filter_options(config)
         if options["save_sites"] and len(drawables) > 1:
-            raise regions.CallingError("Save sites works on one layer at a time; select one layer.")
+            raise regions.CallingError(
+                _("Save sites works on one layer at a time; select one layer.")
+            )
         layout = regions.load_sites(options["load_sites"]) if options["load_sites"] else None
         whole = options["density_source"] == "selection"
         todo = regions.regions(image, drawables, whole)
@@ -140,9 +146,17 @@ def run_filter(procedure, run_mode, image, drawables, config, data):
             for region in todo:
                 if (region.box.height, region.box.width) != wanted:
                     raise regions.CallingError(
-                        f"The site layout was made for {wanted[1]}x{wanted[0]} pixels but "
-                        f"the region of '{region.drawable.get_name()}' is "
-                        f"{region.box.width}x{region.box.height}; select a region of that size."
+                        _(
+                            "The site layout was made for {layout_width}x{layout_height} "
+                            "pixels but the region of '{name}' is {width}x{height}; select a "
+                            "region of that size."
+                        ).format(
+                            layout_width=wanted[1],
+                            layout_height=wanted[0],
+                            name=region.drawable.get_name(),
+                            width=region.box.width,
+                            height=region.box.height,
+                        )
                     )
     except (vitrail.ParamError, regions.CallingError) as e:
         return _result(procedure, Gimp.PDBStatusType.CALLING_ERROR, str(e))
@@ -166,13 +180,13 @@ def run_filter(procedure, run_mode, image, drawables, config, data):
 
         return job
 
-    Gimp.progress_init("Stained glass")
+    Gimp.progress_init(_("Stained glass"))
     try:
-        made = _run_jobs(engine, [job_of(r) for r in todo], "Stained glass", FILTER_STAGES)
+        made = _run_jobs(engine, [job_of(r) for r in todo], _("Stained glass"), FILTER_STAGES)
         done = list(zip(todo, made, strict=True))
         results.apply(image, done, options, interactive, keep_selection_out=whole)
     except Exception as e:
-        return _failure(procedure, e, "Stained glass")
+        return _failure(procedure, e, _("Stained glass"))
     finally:
         engine.close()
         Gimp.progress_end()
@@ -191,9 +205,10 @@ def _failure(procedure, error, what):
             return _result(procedure, Gimp.PDBStatusType.CANCEL)
         if error.kind in USER_ERRORS:
             return _result(procedure, Gimp.PDBStatusType.CALLING_ERROR, str(error))
-        message = f"{what} failed: {error}. The image was not changed."
+        message = _("{what} failed: {error}. The image was not changed.")
         if error.kind == "internal":
-            message = f"{what} failed: {error}."
+            message = _("{what} failed: {error}.")
+        message = message.format(what=what, error=error)
         return _result(procedure, Gimp.PDBStatusType.EXECUTION_ERROR, message)
     if isinstance(error, regions.CallingError):
         return _result(procedure, Gimp.PDBStatusType.CALLING_ERROR, str(error))
@@ -203,13 +218,15 @@ def _failure(procedure, error, what):
     return _result(
         procedure,
         Gimp.PDBStatusType.EXECUTION_ERROR,
-        f"{what} failed: {type(error).__name__}: {error}",
+        _("{what} failed: {kind}: {error}").format(
+            what=what, kind=type(error).__name__, error=error
+        ),
     )
 
 
 def run_refine(procedure, run_mode, image, drawables, config, data):
     interactive = run_mode == Gimp.RunMode.INTERACTIVE
-    title = REFINE_TITLE
+    title = _(REFINE_TITLE)
     if interactive:
         from vitrail_gimp import dialog
 
@@ -223,7 +240,7 @@ def run_refine(procedure, run_mode, image, drawables, config, data):
     options = arguments.host_values(REFINE_ARGUMENTS, get)
     try:
         if len(drawables) != 1:
-            raise regions.CallingError("Select the one layer whose sites you refine.")
+            raise regions.CallingError(_("Select the one layer whose sites you refine."))
         drawable = drawables[0]
         dx, dy = pixels.drawable_offsets(drawable)
         old_path, edits = None, None
@@ -237,7 +254,7 @@ def run_refine(procedure, run_mode, image, drawables, config, data):
             old_path, record = results.sites_path_of(image, options["path"])
             layout = record.layout
             ox, oy = record.origin
-            h, w = shape = regions.layout_shape(layout, "of the sites path")
+            h, w = shape = regions.layout_shape(layout, _("of the sites path"))
             box = pixels.Box(ox - dx, oy - dy, w, h)
             if (
                 box.x < 0
@@ -246,8 +263,10 @@ def run_refine(procedure, run_mode, image, drawables, config, data):
                 or (box.y + h > drawable.get_height())
             ):
                 raise regions.CallingError(
-                    f"The sites path covers {w}x{h} pixels at ({ox}, {oy}), which is not "
-                    f"inside '{drawable.get_name()}'; select the layer the sites were made on."
+                    _(
+                        "The sites path covers {width}x{height} pixels at ({x}, {y}), which "
+                        "is not inside '{name}'; select the layer the sites were made on."
+                    ).format(width=w, height=h, x=ox, y=oy, name=drawable.get_name())
                 )
             region = regions.Region(drawable, box)
             stroke_ids, strokes = results.strokes(image, old_path)
@@ -257,18 +276,24 @@ def run_refine(procedure, run_mode, image, drawables, config, data):
                 raise regions.CallingError(str(e)) from None
         if (region.box.height, region.box.width) != shape:
             raise regions.CallingError(
-                f"The site layout was made for {shape[1]}x{shape[0]} pixels; "
-                f"'{drawable.get_name()}' and its selection have another size."
+                _(
+                    "The site layout was made for {width}x{height} pixels; "
+                    "'{name}' and its selection have another size."
+                ).format(width=shape[1], height=shape[0], name=drawable.get_name())
             )
         params = vitrail.Params.from_dict(layout.get("params") or {})
         if params.output_scale != 1.0 and options["output"] != "new-image":
             raise regions.CallingError(
-                f"These sites were made with Output scale {params.output_scale:g}; choose "
-                "Result: In a new image."
+                _(
+                    "These sites were made with Output scale {scale:g}; choose "
+                    "Result: In a new image."
+                ).format(scale=params.output_scale)
             )
     except vitrail.ParamError as e:
         return _result(
-            procedure, Gimp.PDBStatusType.CALLING_ERROR, f"The site layout has bad parameters: {e}"
+            procedure,
+            Gimp.PDBStatusType.CALLING_ERROR,
+            _("The site layout has bad parameters: {error}").format(error=e),
         )
     except regions.CallingError as e:
         return _result(procedure, Gimp.PDBStatusType.CALLING_ERROR, str(e))
@@ -282,7 +307,7 @@ def run_refine(procedure, run_mode, image, drawables, config, data):
 
     Gimp.progress_init(title)
     try:
-        (refined,) = _run_jobs(engine, [job], "Refining stained glass", REFINE_STAGES)
+        (refined,) = _run_jobs(engine, [job], _("Refining stained glass"), REFINE_STAGES)
         image.undo_group_start()
         try:
             results.apply(image, [(region, refined)], options, interactive)
@@ -299,7 +324,7 @@ def run_refine(procedure, run_mode, image, drawables, config, data):
             count = len(refined.sites["sites"])
             print(f"{BINARY}: refined {count} sites ({edits})", file=sys.stderr)
     except Exception as e:
-        return _failure(procedure, e, "Refining the stained glass")
+        return _failure(procedure, e, _("Refining the stained glass"))
     finally:
         engine.close()
         Gimp.progress_end()
@@ -326,23 +351,28 @@ class StainedGlass(Gimp.PlugIn):
             procedure.set_sensitivity_mask(
                 Gimp.ProcedureSensitivityMask.DRAWABLE | Gimp.ProcedureSensitivityMask.DRAWABLES
             )
-            procedure.set_menu_label("Stained _Glass (Voronoi)...")
+            procedure.set_menu_label(_("Stained _Glass (Voronoi)..."))
             procedure.set_documentation(
-                "Turn the image into a Voronoi stained-glass mosaic",
-                "Covers the layer (or the selection) with glass cells whose shapes follow "
-                "the image's colours (Dobashi et al., 'A Method for Creating Mosaic Images "
-                "Using Voronoi Diagrams'), with lead between the cells. Several selected "
-                "layers are each made into a mosaic.",
+                _("Turn the image into a Voronoi stained-glass mosaic"),
+                _(
+                    "Covers the layer (or the selection) with glass cells whose shapes follow "
+                    "the image's colours (Dobashi et al., 'A Method for Creating Mosaic Images "
+                    "Using Voronoi Diagrams'), with lead between the cells. Several selected "
+                    "layers are each made into a mosaic."
+                ),
                 name,
             )
         else:
             procedure.set_sensitivity_mask(Gimp.ProcedureSensitivityMask.DRAWABLE)
-            procedure.set_menu_label("Refine Stained Glass from _Path...")
+            procedure.set_menu_label(_("Refine Stained Glass from _Path..."))
             procedure.set_documentation(
-                "Re-fit a stained-glass mosaic after editing its sites path",
-                "Reads the sites path made by Stained Glass (Voronoi) after you moved, added "
-                "or deleted anchors with the Paths tool, re-runs the local optimisation from "
-                "those sites and redraws the mosaic with the settings it was made with.",
+                _("Re-fit a stained-glass mosaic after editing its sites path"),
+                _(
+                    "Reads the sites path made by Stained Glass (Voronoi) after you moved, "
+                    "added or deleted anchors with the Paths tool, re-runs the local "
+                    "optimisation from those sites and redraws the mosaic with the settings it "
+                    "was made with."
+                ),
                 name,
             )
         procedure.add_menu_path(MENU)

@@ -19,6 +19,7 @@ gi.require_version("Gegl", "0.4")
 from gi.repository import Gegl, GimpUi, Gtk  # noqa: E402
 
 from . import arguments  # noqa: E402
+from .i18n import _  # noqa: E402
 from .layout import ADVANCED_TITLE, layout, shown  # noqa: E402
 
 __all__ = ["run"]
@@ -46,15 +47,25 @@ class Presets:
         self.engine_args = [a for a in args if a.engine_name]
         self.applying = False
         self.combo = Gtk.ComboBoxText()
-        self.combo.append(CUSTOM, "Custom")
+        self.combo.append(CUSTOM, _("Custom"))
         for p in vitrail.PRESETS:
-            self.combo.append(p.nick, p.label)
-        label = Gtk.Label.new_with_mnemonic("Pr_eset")
+            self.combo.append(p.nick, _(p.label))
+        label = Gtk.Label.new_with_mnemonic(_("Pr_eset"))
         label.set_mnemonic_widget(self.combo)
         label.set_xalign(0.0)
+        described = [
+            _("{label}: {help}").format(label=_(p.label), help=_(p.help)) for p in vitrail.PRESETS
+        ]
         self.combo.set_tooltip_text(
-            "Fill every option from a named set; changing an option afterwards makes it "
-            "Custom. " + " ".join(f"{p.label}: {p.help}" for p in vitrail.PRESETS)
+            " ".join(
+                [
+                    _(
+                        "Fill every option from a named set; changing an option afterwards "
+                        "makes it Custom."
+                    ),
+                    *described,
+                ]
+            )
         )
         self.box = Gtk.Box(orientation=Gtk.Orientation.HORIZONTAL, spacing=6)
         self.box.pack_start(label, False, False, 0)
@@ -117,7 +128,7 @@ def run(procedure, config, args, title, binary, preview_factory=None, presets=Fa
     for i, (frame_title, names) in enumerate(layout(args)):
         box, label, frame = f"section-{i}-box", f"section-{i}-title", f"section-{i}"
         dialog.fill_box(box, names)
-        dialog.get_label(label, frame_title, False, False)
+        dialog.get_label(label, _(frame_title), False, False)
         if frame_title == ADVANCED_TITLE:
             dialog.fill_expander(frame, label, False, box)  # collapsed until opened
         else:

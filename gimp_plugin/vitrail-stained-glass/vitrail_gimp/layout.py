@@ -5,14 +5,17 @@ display.
 
 from __future__ import annotations
 
-__all__ = ["ADVANCED_TITLE", "SECTIONS", "layout", "mnemonic_order", "shown"]
+from .i18n import N_
+
+__all__ = ["ADVANCED_TITLE", "OTHER_TITLE", "SECTIONS", "layout", "mnemonic_order", "shown"]
 
 #: The frames of the dialog: (group, title, the arguments in the order shown).  Arguments
-#: of a group not listed follow the listed ones in declaration order.
+#: of a group not listed follow the listed ones in declaration order.  The titles are
+#: marked for translation here and translated where the dialog shows them.
 SECTIONS = (
     (
         "pattern",
-        "Cells",
+        N_("Cells"),
         (
             "cell-size",
             "cells",
@@ -26,12 +29,14 @@ SECTIONS = (
     ),
     (
         "effects",
-        "Glass and lead",
+        N_("Glass and lead"),
         ("lead-width", "lead-contrast", "lead-color", "border-lead", "glass-variation"),
     ),
-    ("output", "Result", ("output", "output-scale", "sites-path", "load-sites", "save-sites")),
+    ("output", N_("Result"), ("output", "output-scale", "sites-path", "load-sites", "save-sites")),
 )
-ADVANCED_TITLE = "Advanced"
+ADVANCED_TITLE = N_("Advanced")
+#: The frame of the shown arguments no section takes.
+OTHER_TITLE = N_("Other")
 #: Arguments a still image's dialog leaves out (scripts still pass them): the animation's,
 #: the cutting pattern's legend (no SVG comes out of GIMP), and paths (no widget in 3.0).
 HIDDEN_GROUPS = ("animation",)
@@ -48,7 +53,8 @@ def shown(args):
 
 def layout(args):
     """The dialog's frames as (title, argument names), the Advanced section last.  A frame
-    holds the arguments it lists, then the other arguments of its group."""
+    holds the arguments it lists, then the other arguments of its group.  The titles are
+    the English ones (translate them with ``_`` to show them)."""
     visible = shown(args)
     main = [a for a in visible if not a.advanced]
     names = {a.name for a in main}
@@ -62,7 +68,7 @@ def layout(args):
     placed = {n for _, mine in frames for n in mine}
     rest = [a.name for a in main if a.name not in placed]
     if rest:
-        frames.append(("Other", rest))
+        frames.append((OTHER_TITLE, rest))
     advanced = [a.name for a in visible if a.advanced]
     if advanced:
         frames.append((ADVANCED_TITLE, advanced))

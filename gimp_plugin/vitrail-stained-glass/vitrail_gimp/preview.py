@@ -44,6 +44,8 @@ gi.require_version("GimpUi", "3.0")
 gi.require_version("Gtk", "3.0")
 from gi.repository import GimpUi, GLib, Gtk  # noqa: E402
 
+from .i18n import _  # noqa: E402
+
 __all__ = ["LivePreview", "Request", "initial_zoom"]
 
 #: The preview's longest side, in screen pixels (GimpZoomPreview allows up to 512).
@@ -145,7 +147,7 @@ class LivePreview:
         if params.cells:
             spacing = (self.region.width * self.region.height / params.cells) ** 0.5
         target = initial_zoom(self.region.width, width, spacing)
-        for _ in range(64):
+        for _step in range(64):
             if self.model.get_factor() >= target * 0.999:
                 break
             before = self.model.get_factor()
@@ -159,14 +161,14 @@ class LivePreview:
         self.generation += 1  # a job still running for the old options is cancelled
         self.wanted = None
         if self.widget.get_update():
-            self.label.set_text("Preview: waiting for the changes to stop…")
+            self.label.set_text(_("Preview: waiting for the changes to stop…"))
         self.widget.invalidate()
 
     def _update_toggled(self, *_args) -> None:
         if not self.widget.get_update():
             self.generation += 1  # Preview off: drop what runs, show the image itself
             self.wanted = None
-            self.label.set_text("Preview is off.")
+            self.label.set_text(_("Preview is off."))
 
     def _invalidated(self, *_args) -> None:
         try:
@@ -174,7 +176,7 @@ class LivePreview:
         except Exception as e:  # an option the engine refuses: say it where the preview is
             self.generation += 1
             self.wanted = None
-            self.label.set_text(f"No preview: {e}")
+            self.label.set_text(_("No preview: {error}").format(error=e))
             return
         if request.key == self.wanted:
             # Nothing changed (GimpPreview also invalidates when it is resized): draw the
@@ -188,7 +190,7 @@ class LivePreview:
         with self.cond:
             self.pending = request
             self.cond.notify()
-        self.label.set_text("Preview: computing…")
+        self.label.set_text(_("Preview: computing…"))
 
     def _request(self) -> Request:
         params, host = self.options()
@@ -264,7 +266,7 @@ class LivePreview:
 
     def _failed(self, request: Request, message: str) -> bool:
         if not self.closed and request.generation == self.generation:
-            self.label.set_text(f"No preview: {message}")
+            self.label.set_text(_("No preview: {error}").format(error=message))
         return False
 
     def close(self) -> None:
@@ -365,6 +367,8 @@ class LivePreview:
             "shape": list(request.shape),
             "params": request.params,
             "cell_size_asked": request.asked["cell_size"],
+            "lead_width_asked": request.asked["lead_width"],
+            "cells": len(result.sites.get("sites", [])) if result.sites else None,
             "scale": request.scale,
             "area": list(request.area),
             "zoom": self.model.get_factor(),
@@ -382,17 +386,19 @@ class LivePreview:
 def _caption(request: Request, kind: str) -> str:
     ratio = 1.0 / request.scale if request.scale > 0 else 1.0
     if abs(ratio - 1.0) < 0.01:
-        where = "Preview at 1:1."
+        parts = [_("Preview at 1:1.")]
     else:
-        where = (
-            f"Preview at 1:{ratio:.3g}, on a reduced copy: cell size, lead widths and the "
-            "density map are scaled to it."
-        )
+        parts = [
+            _(
+                "Preview at 1:{ratio:.3g}, on a reduced copy: cell size, lead widths and the "
+                "density map are scaled to it."
+            ).format(ratio=ratio)
+        ]
     if request.clamped:
-        where += " Cells this small cannot be shown at this zoom; zoom in."
+        parts.append(_("Cells this small cannot be shown at this zoom; zoom in."))
     if kind == "first":
-        where += " Optimising…"
-    return where
+        parts.append(_("Optimising…"))
+    return " ".join(parts)
 
 
 def _offsets(drawable) -> tuple[int, int]:

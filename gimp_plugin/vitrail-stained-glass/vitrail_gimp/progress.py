@@ -10,6 +10,8 @@ import gi
 gi.require_version("Gimp", "3.0")
 from gi.repository import Gimp  # noqa: E402
 
+from .i18n import N_, _  # noqa: E402
+
 __all__ = ["FILTER_STAGES", "REFINE_STAGES", "Progress"]
 
 # Where each engine stage sits on the bar.  The engine reports each stage's own fraction
@@ -23,10 +25,21 @@ FILTER_STAGES = {
     "drawing glass and lead": (0.95, 1.0),
 }
 REFINE_STAGES = {"local step": (0.0, 0.95), "drawing glass and lead": (0.95, 1.0)}
+#: What the bar says for each engine stage (the keys are the engine's stage names, the
+#: values the text shown, translated when shown); a stage not listed is shown as named.
+STAGE_TEXT = {
+    "initial sites": N_("initial sites"),
+    "global step": N_("global step"),
+    "local step": N_("local step"),
+    "relocation": N_("relocation"),
+    "full-size local step": N_("full-size local step"),
+    "drawing glass and lead": N_("drawing glass and lead"),
+}
 
 
 class Progress:
-    """The engine's ``progress(stage, fraction)`` on GIMP's progress bar, stage name as text.
+    """The engine's ``progress(stage, fraction)`` on GIMP's progress bar, stage name as text
+    (``title``, already translated, then the stage's :data:`STAGE_TEXT`, translated).
 
     Part ``part`` of ``parts`` (one per layer) fills its share of the bar.  Updates are a
     round trip to GIMP, so at most one every 50 ms.  A user's cancel cannot be seen from
@@ -49,7 +62,8 @@ class Progress:
     def __call__(self, stage, fraction):
         if stage != self.stage:
             self.stage = stage
-            Gimp.progress_set_text(f"{self.title}: {stage.replace('_', ' ')}")
+            text = _(STAGE_TEXT.get(stage, stage.replace("_", " ")))
+            Gimp.progress_set_text(_("{title}: {stage}").format(title=self.title, stage=text))
         now = time.monotonic()
         if now - self.last >= 0.05 or fraction >= 1.0:
             self.last = now

@@ -14,6 +14,7 @@ gi.require_version("Gimp", "3.0")
 from gi.repository import Gimp  # noqa: E402
 
 from . import pixels  # noqa: E402
+from .i18n import _  # noqa: E402
 
 __all__ = ["CallingError", "Region", "density", "layout_shape", "load_sites", "regions"]
 
@@ -40,19 +41,23 @@ def box_of(drawable, whole: bool) -> pixels.Box:
         return pixels.Box(0, 0, drawable.get_width(), drawable.get_height())
     touches, x, y, w, h = drawable.mask_intersect()
     if not touches or w == 0 or h == 0:
-        raise CallingError(f"The selection does not touch '{drawable.get_name()}'.")
+        raise CallingError(
+            _("The selection does not touch '{name}'.").format(name=drawable.get_name())
+        )
     return pixels.Box(x, y, w, h)
 
 
 def regions(image, drawables, whole):
     """A region per drawable: the selection's box, or the whole drawable when ``whole``."""
     if not drawables:
-        raise CallingError("Select at least one layer to turn into stained glass.")
+        raise CallingError(_("Select at least one layer to turn into stained glass."))
     found = []
     for d in drawables:
         if d.is_group():
             raise CallingError(
-                f"'{d.get_name()}' is a layer group; select the layers inside it instead."
+                _("'{name}' is a layer group; select the layers inside it instead.").format(
+                    name=d.get_name()
+                )
             )
         found.append(Region(d, box_of(d, whole)))
     return found
@@ -66,11 +71,11 @@ def density_channel(image, options):
         return None
     if source == "selection":
         if Gimp.Selection.is_empty(image):
-            raise CallingError("'Smaller cells from: the selection' needs a selection.")
+            raise CallingError(_("'Smaller cells from: the selection' needs a selection."))
         return image.get_selection()
     channel = options["density_channel"]
     if channel is None:
-        raise CallingError("'Smaller cells from: a channel' needs a Density channel.")
+        raise CallingError(_("'Smaller cells from: a channel' needs a Density channel."))
     return channel
 
 
@@ -86,13 +91,21 @@ def load_sites(path):
         with open(path, encoding="utf-8") as f:
             layout = json.load(f)
     except OSError as e:
-        raise CallingError(f"Cannot read the site layout {path}: {e.strerror}.") from None
+        raise CallingError(
+            _("Cannot read the site layout {path}: {reason}.").format(path=path, reason=e.strerror)
+        ) from None
     except ValueError as e:
-        raise CallingError(f"Cannot use the site layout {path}: it is not JSON ({e}).") from None
+        raise CallingError(
+            _("Cannot use the site layout {path}: it is not JSON ({error}).").format(
+                path=path, error=e
+            )
+        ) from None
     if not isinstance(layout, dict) or layout.get("format") != "vitrail-sites":
         raise CallingError(
-            f"Cannot use the site layout {path}: it is not a vitrail site layout "
-            '(expected "format": "vitrail-sites").'
+            _(
+                "Cannot use the site layout {path}: it is not a vitrail site layout "
+                '(expected "format": "vitrail-sites").'
+            ).format(path=path)
         )
     return layout
 
@@ -101,4 +114,6 @@ def layout_shape(layout, path):
     try:
         return int(layout["height"]), int(layout["width"])
     except (KeyError, TypeError, ValueError):
-        raise CallingError(f"Cannot use the site layout {path}: it has no size.") from None
+        raise CallingError(
+            _("Cannot use the site layout {path}: it has no size.").format(path=path)
+        ) from None

@@ -12,6 +12,7 @@ gi.require_version("Gimp", "3.0")
 from gi.repository import Gimp  # noqa: E402
 
 from . import pixels, sites_path  # noqa: E402
+from .i18n import _  # noqa: E402
 from .regions import CallingError, Region  # noqa: E402
 
 __all__ = ["add_sites_path", "apply", "sites_path_of", "strokes"]
@@ -34,11 +35,12 @@ def _place(image, region, mosaic, output, new_layers, new_images, interactive):
     if output == "new-layer":
         if not drawable.is_layer():
             raise CallingError(
-                f"'{drawable.get_name()}' is not a layer; use Result: On the layer for "
-                "channels and masks."
+                _(
+                    "'{name}' is not a layer; use Result: On the layer for channels and masks."
+                ).format(name=drawable.get_name())
             )
         layer = drawable.copy()
-        layer.set_name(f"{drawable.get_name()} (stained glass)")
+        layer.set_name(_("{name} (stained glass)").format(name=drawable.get_name()))
         image.insert_layer(layer, drawable.get_parent(), image.get_item_position(drawable))
         new_layers.append(layer)
         drawable = layer
@@ -47,7 +49,7 @@ def _place(image, region, mosaic, output, new_layers, new_images, interactive):
 
 def add_sites_path(image, region: Region, layout, name=None):
     """A path with one anchor per site of ``layout``, remembering it in a parasite."""
-    name = name or f"Stained glass sites: {region.drawable.get_name()}"
+    name = name or _("Stained glass sites: {name}").format(name=region.drawable.get_name())
     sites = layout["sites"]
     centres = [(s["x"] + 0.5, s["y"] + 0.5) for s in sites]
     svg = sites_path.sites_svg(
@@ -121,8 +123,10 @@ def sites_path_of(image, path):
         record = record_of(path)
         if record is None:
             raise CallingError(
-                f"The path '{path.get_name()}' was not made by Stained Glass; run the filter "
-                "with 'Output sites as a path' first."
+                _(
+                    "The path '{name}' was not made by Stained Glass; run the filter "
+                    "with 'Output sites as a path' first."
+                ).format(name=path.get_name())
             )
         return path, record
     candidates = list(image.get_selected_paths()) + list(image.get_paths())
@@ -131,7 +135,7 @@ def sites_path_of(image, path):
         if record is not None:
             return p, record
     raise CallingError(
-        "This image has no sites path; run Stained Glass with 'Output sites as a path' first."
+        _("This image has no sites path; run Stained Glass with 'Output sites as a path' first.")
     )
 
 
@@ -143,6 +147,6 @@ def strokes(image, path):
     if len(found) != len(stroke_ids):
         found = []
         for s in stroke_ids:
-            _, points, closed = path.stroke_get_points(s)
+            points = path.stroke_get_points(s)[1]
             found.append(list(zip(points[2::6], points[3::6], strict=True)))
     return stroke_ids, found
