@@ -256,18 +256,16 @@ PW, PH = 720, 540  # larger than the preview, which shows a reduced copy
 
 
 def preview_image():
-    rng = np.random.default_rng(11)
-    y, x = np.mgrid[0:PH, 0:PW]
-    rgb = np.stack([x / PW, y / PH, 0.5 + 0.4 * np.sin(x / 9.0)], axis=2)
-    rgb = np.clip(rgb + rng.normal(0, 0.03, (PH, PW, 3)), 0, 1).astype(np.float32)
-    image = Gimp.Image.new(PW, PH, Gimp.ImageBaseType.RGB)
-    layer = Gimp.Layer.new(
-        image, "photo", PW, PH, Gimp.ImageType.RGB_IMAGE, 100.0, Gimp.LayerMode.NORMAL
+    """The sample photo (720x540, from $VITRAIL_TEST_PHOTO) in a new image with a display."""
+    from gi.repository import Gio
+
+    image = Gimp.file_load(
+        Gimp.RunMode.NONINTERACTIVE, Gio.File.new_for_path(os.environ["VITRAIL_TEST_PHOTO"])
     )
-    image.insert_layer(layer, None, 0)
-    buf = layer.get_buffer()
-    buf.set(Gegl.Rectangle.new(0, 0, PW, PH), "R'G'B' float", rgb.tobytes())
-    buf.flush()
+    layer = image.get_layers()[0]
+    layer.set_name("photo")
+    if (layer.get_width(), layer.get_height()) != (PW, PH) or layer.has_alpha():
+        raise AssertionError("the sample photo is not the 720x540 RGB the checks expect")
     display = Gimp.Display.new(image)
     Gimp.displays_flush()
     return image, layer, display, pixels_of(layer)

@@ -58,10 +58,19 @@ CHECKS = [
 GUI_CHECKS = ["undo", "dialog", "refine-dialog-and-undo", "preview", "preview-then-ok"]
 
 
-def _run(script, root=None, profile="profile", install=(), hide=False, env=None, **kw):
+def _run(script, root=None, profile="profile", install=(), hide=False, env=None, photo=False, **kw):
     session = gimproot.Session(root or ROOT)
     try:
         session.install(profile, options=install)
+        if photo:  # the bundled sample photo, 720x540: larger than the dialog's preview
+            from PIL import Image
+
+            (session.host_dir / "out").mkdir(exist_ok=True)
+            sample = gimproot.REPO / "engine" / "vitrail" / "data" / "chelsea.png"
+            Image.open(sample).convert("RGB").resize((720, 540)).save(
+                session.host_dir / "out" / "photo.png"
+            )
+            env = {**(env or {}), "VITRAIL_TEST_PHOTO": session.inside("out", "photo.png")}
         environment = {
             "VITRAIL_PROGRESS_LOG": session.inside("out", "progress.log"),
             "VITRAIL_PREVIEW_LOG": session.inside("out", "previews"),
@@ -109,7 +118,7 @@ def gimp_32_checks():
 @pytest.fixture(scope="module")
 def gui_checks():
     """GIMP's GUI on a virtual display: Undo is a key press, the dialog needs a screen."""
-    return _run("batch_gui_checks.py", gui=True)
+    return _run("batch_gui_checks.py", gui=True, photo=True)
 
 
 def _report(done, result):
