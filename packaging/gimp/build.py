@@ -191,6 +191,9 @@ def translatable_strings(plugin: Path) -> dict[str, list[str]]:
             texts = [a.label, a.help] + [t for _, *pair in a.choices for t in pair]
             for text in texts:
                 found.setdefault(text, []).append(f"vitrail/_schema.py ({a.engine_name})")
+        for preset in vitrail.PRESETS:  # the dialog's preset list
+            for text in (preset.label, preset.help):
+                found.setdefault(text, []).append(f"vitrail/_schema.py (preset {preset.nick})")
     finally:
         del sys.path[:2]
     return found
