@@ -4,6 +4,7 @@ display, so keys are pressed with xdotool, as a user would.  Writes
 $VITRAIL_TEST_OUT/results.json; see batch_checks.py for the conventions.
 """
 
+import glob
 import json
 import os
 import signal
@@ -12,11 +13,17 @@ import sys
 import time
 import traceback
 
-# The reference runs the engine on the numpy, scipy and numba the plug-in uses: its own.
-sys.path.insert(0, os.environ["VITRAIL_PLUGIN_DIR"])
+# The reference runs the engine on the numpy, scipy and numba the plug-in uses: its own
+# packages, or the engine environment's (a venv of this very Python).
+PLUGIN_DIR = os.environ["VITRAIL_PLUGIN_DIR"]
+sys.path.insert(0, PLUGIN_DIR)
 from vitrail_gimp import engine as plugin_engine  # noqa: E402
 
-plugin_engine.use_own_packages(os.environ["VITRAIL_PLUGIN_DIR"])
+if not plugin_engine.use_own_packages(PLUGIN_DIR):
+    _python = plugin_engine.engine_python(PLUGIN_DIR)
+    _venv = os.path.dirname(os.path.dirname(_python)) if _python else ""
+    for _site in glob.glob(os.path.join(_venv, "lib", "python3*", "site-packages")):
+        sys.path.insert(0, _site)
 
 import gi  # noqa: E402
 import numpy as np  # noqa: E402
@@ -39,8 +46,14 @@ pdb = Gimp.get_pdb()
 results = []
 
 
+#: $VITRAIL_GUI_CHECKS: a comma-separated list of the checks to run (default: all).
+ONLY = [n for n in os.environ.get("VITRAIL_GUI_CHECKS", "").split(",") if n]
+
+
 def check(fn):
     name = fn.__name__.replace("check_", "").replace("_", "-")
+    if ONLY and name not in ONLY:
+        return fn
     try:
         results.append({"name": name, "ok": True, "detail": fn() or ""})
     except Exception as e:
@@ -425,7 +438,8 @@ def check_preview():
         f"the engine gives it; {ticks} main-loop ticks during the slowest job "
         f"({slowest['engine_seconds']:.2f} s, longest gap "
         f"{slowest['longest_main_loop_gap']:.3f} s); "
-        "nothing drawn with Preview off; Cancel left the image as it was"
+        f"nothing drawn with Preview off; Cancel left the image as it was; engine "
+        f"{record['engine']}"
     )
 
 
@@ -463,7 +477,10 @@ def check_preview_then_ok():
     if diff != 0.0:
         raise AssertionError(f"OK after a preview differs from a plain run by {diff}")
     display.delete()
-    return "OK after the preview = the same options without the dialog, bit for bit"
+    return (
+        "OK after the preview = the same options without the dialog, bit for bit; preview "
+        f"engine {record['engine']}"
+    )
 
 
 with open(os.path.join(OUT, "results.json"), "w") as f:

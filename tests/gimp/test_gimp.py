@@ -55,7 +55,8 @@ CHECKS = [
     "load-sites",
     "progress",
 ]
-GUI_CHECKS = ["undo", "dialog", "refine-dialog-and-undo", "preview", "preview-then-ok"]
+PREVIEW_CHECKS = ["preview", "preview-then-ok"]
+GUI_CHECKS = ["undo", "dialog", "refine-dialog-and-undo", *PREVIEW_CHECKS]
 
 
 def _run(script, root=None, profile="profile", install=(), hide=False, env=None, photo=False, **kw):
@@ -121,6 +122,20 @@ def gui_checks():
     return _run("batch_gui_checks.py", gui=True, photo=True)
 
 
+@pytest.fixture(scope="module")
+def gui_process_checks():
+    """The dialog's preview with numpy, scipy and numba hidden from GIMP's Python (as on
+    Windows): the preview's jobs go to the engine process, in 8-bit, through pipes."""
+    return _run(
+        "batch_gui_checks.py",
+        gui=True,
+        photo=True,
+        install=["--engine", "venv"],
+        hide=True,
+        env={"VITRAIL_GUI_CHECKS": ",".join(PREVIEW_CHECKS)},
+    )
+
+
 def _report(done, result):
     text = f"{result['detail']}\n{result.get('traceback', '')}"
     if "traceback" in result:
@@ -159,6 +174,14 @@ def test_in_gimp_gui(gui_checks, name):
     done, found = gui_checks
     assert name in found, f"check {name} did not run:\n{done.stderr[-6000:]}"
     assert found[name]["ok"], _report(done, found[name])
+
+
+@pytest.mark.parametrize("name", PREVIEW_CHECKS)
+def test_in_gimp_gui_through_the_engine_process(gui_process_checks, name):
+    done, found = gui_process_checks
+    assert name in found, f"check {name} did not run:\n{done.stderr[-6000:]}"
+    assert found[name]["ok"], _report(done, found[name])
+    assert "in the engine process" in found[name]["detail"], found[name]["detail"]
 
 
 def test_no_undo_group_left_open(checks):

@@ -364,6 +364,7 @@ class LivePreview:
                 f.write(request.density)
         record = {
             "kind": kind,
+            "engine": self.engine.where,
             "shape": list(request.shape),
             "params": request.params,
             "cell_size_asked": request.asked["cell_size"],
