@@ -140,9 +140,16 @@ def test_sixteen_bit_mosaic_keeps_bit_depth(tmp_path, shapes):
 
 def test_demo(tmp_path, capsys):
     out = tmp_path / "demo.png"
-    assert main(["demo", "-o", str(out), "--cell-size", "30", "-q"]) == 0
+    assert main(["demo", "-o", str(out), "--cell-size", "30"]) == 0
     assert "bundled sample photo" in capsys.readouterr().out
     assert Image.open(out).size == (451, 300)
+
+
+def test_quiet_demo_prints_nothing(tmp_path, capsys):
+    out = tmp_path / "demo.png"
+    assert main(["demo", "-o", str(out), "--cell-size", "30", "-q"]) == 0
+    assert capsys.readouterr() == ("", "")
+    assert out.exists()
 
 
 def test_outputs_get_ordinary_permissions(tmp_path, photo):

@@ -27,6 +27,7 @@ length of the animation.
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import multiprocessing.connection
 import os
@@ -360,8 +361,17 @@ def _render_task(
     return render_frame(sites, params, layout)
 
 
-def _start_worker() -> None:
-    """Set up a worker process: it ignores Ctrl-C and ends when its parent dies."""
+def _start_worker(log_level: int = logging.WARNING) -> None:
+    """Set up a worker process: it ignores Ctrl-C, ends when its parent dies and logs as
+    the parent's ``vitrail`` logger does (``vitrail animate -v`` says what each worker
+    chose, the backend for one)."""
+    if log_level < logging.WARNING:
+        logger = logging.getLogger("vitrail")
+        handler = logging.StreamHandler()
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        logger.addHandler(handler)
+        logger.setLevel(log_level)
+        logger.propagate = False
     # Ctrl-C reaches the whole process group; the parent handles it and stops the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent()
@@ -420,7 +430,10 @@ class _Pool:
         # threads (a video decoder's, a host's) might hold locks.
         methods = multiprocessing.get_all_start_methods()
         context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-        self.executor = ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker)
+        level = logging.getLogger("vitrail").getEffectiveLevel()
+        self.executor = ProcessPoolExecutor(
+            workers, mp_context=context, initializer=_start_worker, initargs=(level,)
+        )
 
     def submit(self, fn, *args) -> Future:
         return self.executor.submit(fn, *args)

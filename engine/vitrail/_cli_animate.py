@@ -7,42 +7,43 @@ by :func:`vitrail.cli.build_parser`.
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import os
 import shlex
-import sys
-from concurrent.futures.process import BrokenProcessPool
+import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from ._animate import Animator, KeyFrames
 from ._budget import WORKER_BASE, available_memory, estimate, format_bytes
-from ._io import DEFAULT_MAX_MEGAPIXELS
-from ._pixels import ImageError
+from ._defaults import DEFAULT_RATE
 from ._progress import Cancelled
-from ._render import check_glass_shows
 from ._schema import Params
-from ._sequence import (
-    DEFAULT_RATE,
-    ImageSequence,
-    ImageSequenceWriter,
-    open_frames,
-    open_writer,
-    rate_of,
-)
 from .cli import (
     CliError,
     ProgressBar,
     Terminated,
     _given,
     _reason,
+    add_max_megapixels,
     add_memory_option,
+    add_output_options,
     add_schema_options,
     check_memory,
-    finite_positive,
+    format_times,
     note_long_job,
+    say,
 )
 
+if TYPE_CHECKING:
+    from ._animate import KeyFrames
+
+# The parser is built for every command (and for --version), so the engine's modules,
+# which import numpy, are imported by run_animate only.
+
 __all__ = ["add_parser", "run_animate"]
+
+log = logging.getLogger("vitrail")
 
 #: Number of the first frame of the input.
 FIRST = 1
@@ -105,14 +106,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help=f"frame rate of the output, e.g. 25 or 30000/1001 [the input video's; "
         f"{DEFAULT_RATE} for image sequences]",
     )
-    a.add_argument(
-        "--max-megapixels",
-        type=finite_positive,
-        default=DEFAULT_MAX_MEGAPIXELS,
-        help="refuse larger frames (decompression-bomb guard) [%(default)s]",
-    )
+    add_max_megapixels(a, "frames")
     add_memory_option(a)
-    a.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    add_output_options(a)
     add_schema_options(a)
     a.set_defaults(run=run_animate)
 
@@ -140,10 +136,9 @@ def _frame_range(text: str | None, keys: KeyFrames, exact: bool) -> tuple[int, i
                 f"--frames {text}: the input has {keys.last - keys.first + 1} frames "
                 f"({keys.first}-{keys.last}); use {start}-{keys.last} or {start}-"
             )
-        print(
+        say(
             f"vitrail: note: --frames {text}: the video's header says it has "
-            f"{keys.last - keys.first + 1} frames; going to its end",
-            file=sys.stderr,
+            f"{keys.last - keys.first + 1} frames; going to its end"
         )
     if keys.last is not None and stop is not None and stop >= keys.last:
         stop = None  # to the end: the last frame is always a key frame
@@ -172,11 +167,13 @@ def _workers(requested: int | None, budget, max_memory: float | None, quiet: boo
         if by_memory < min(wanted, cores):
             why.append(f"memory for {by_memory}: each needs about {format_bytes(each)}")
         asked = f"--workers {requested}" if requested is not None else "workers"
-        print(f"vitrail: note: {asked}: using {workers} ({'; '.join(why)})", file=sys.stderr)
+        say(f"vitrail: note: {asked}: using {workers} ({'; '.join(why)})")
     return workers
 
 
 def _check_not_inputs(output: str, writer, inputs: list[Path], planned: range) -> None:
+    from ._sequence import ImageSequenceWriter
+
     taken = {p.resolve() for p in inputs}
     if isinstance(writer, ImageSequenceWriter):
         for index in planned:
@@ -207,6 +204,13 @@ def resume_command(argv: list[str], start: int, stop: int | None) -> str:
 
 def run_animate(args: argparse.Namespace) -> int:
     """Run ``vitrail animate``; returns the exit status."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    from ._animate import Animator, KeyFrames
+    from ._pixels import ImageError
+    from ._render import check_glass_shows
+    from ._sequence import ImageSequence, ImageSequenceWriter, open_frames, open_writer, rate_of
+
     params = Params(**_given(args))
     source = open_frames(args.inputs, max_megapixels=args.max_megapixels)
     if isinstance(source, ImageSequence):
@@ -259,6 +263,19 @@ def run_animate(args: argparse.Namespace) -> int:
         resume = keys.previous_key(written[-1] + 1)
         return text + f"; to go on from there: {resume_command(args.argv, resume, stop)}"
 
+    log.info(
+        "vitrail: %dx%d frames, about %s cells a key frame, a key frame every %d, %d worker%s",
+        width, height, f"{budget.cells:,}", params.key_every, workers, "s" * (workers > 1),
+    )  # fmt: skip
+    # Where the time goes, for -v: the workers' optimising and drawing is what this
+    # process waits for in push() and finish().
+    clock = dict.fromkeys(("reading frames", "key frames and drawing", "writing frames"), 0.0)
+
+    def timed(stage: str, start: float) -> float:
+        now = time.perf_counter()
+        clock[stage] += now - start
+        return now
+
     try:
         with (
             writer,
@@ -272,31 +289,40 @@ def run_animate(args: argparse.Namespace) -> int:
         ):
 
             def emit(frames) -> None:
+                t = time.perf_counter()
                 for index, image in frames:
                     writer.write(index, image)
                     written.append(index)
                     bar("frames", len(written) / total if total else 0.0)
+                timed("writing frames", t)
 
             bar("frames", 0.0)
             index = start
             frame_stop = None if stop is None else stop - FIRST + 1
+            t = time.perf_counter()
             for image in source.frames(start - FIRST, frame_stop):
-                emit(animator.push(index, image))
+                t = timed("reading frames", t)
+                frames = animator.push(index, image)
+                timed("key frames and drawing", t)
+                emit(frames)
                 index += 1
+                t = time.perf_counter()
             if index == start:
                 raise CliError(f"--frames {args.frames}: the input has no frame {start}")
-            emit(animator.finish())
+            t = time.perf_counter()
+            frames = animator.finish()
+            timed("key frames and drawing", t)
+            emit(frames)
     except (KeyboardInterrupt, Cancelled) as e:
         bar.done()
         how = "terminated" if isinstance(e, Terminated) else "interrupted"
-        print(f"\nvitrail: {how}; {kept()}", file=sys.stderr)
+        say(f"vitrail: {how}; {kept()}")
         return 130
     except BrokenProcessPool:
         bar.done()
-        print(
-            "\nvitrail: error: a worker process died (killed, or out of memory: fewer "
-            f"--workers need less); {kept()}",
-            file=sys.stderr,
+        say(
+            "vitrail: error: a worker process died (killed, or out of memory: fewer "
+            f"--workers need less); {kept()}"
         )
         return 1
     except (OSError, MemoryError, ImageError) as e:
@@ -305,9 +331,10 @@ def run_animate(args: argparse.Namespace) -> int:
             reason = "out of memory (fewer --workers or a larger --cell-size need less)"
         else:
             reason = _reason(e) if isinstance(e, OSError) else str(e)
-        print(f"\nvitrail: error: {reason}; {kept()}", file=sys.stderr)
+        say(f"vitrail: error: {reason}; {kept()}")
         return 2 if isinstance(e, ImageError) else 1
     bar.done()
+    log.info("vitrail: %s", format_times(clock))
     if not args.quiet:
         final = KeyFrames(params.key_every, FIRST, written[-1])
         n_keys = len(final.keys(written[0], written[-1]))

@@ -23,12 +23,14 @@ from pathlib import Path
 import numpy as np
 
 from . import _tiff16
+from ._defaults import DEFAULT_MAX_MEGAPIXELS
 from ._pattern import write_atomic
 from ._pixels import ImageError
 
 __all__ = [
     "DEFAULT_MAX_MEGAPIXELS",
     "RASTER_SUFFIXES",
+    "ImageBytes",
     "ImageHeader",
     "Picture",
     "check_encodable",
@@ -44,8 +46,6 @@ __all__ = [
 
 log = logging.getLogger("vitrail")
 
-#: Larger images are refused unless the caller raises the limit (decompression bombs).
-DEFAULT_MAX_MEGAPIXELS = 250.0
 RASTER_SUFFIXES = {".png", ".tif", ".tiff", ".jpg", ".jpeg", ".webp", ".bmp"}
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _FORMATS = {".jpg": "JPEG", ".jpeg": "JPEG", ".tif": "TIFF", ".tiff": "TIFF"}
@@ -81,6 +81,26 @@ class Picture:
     icc_profile: bytes | None = None
 
 
+@dataclass(frozen=True)
+class ImageBytes:
+    """The bytes of an image file that is no file on disk: what came on standard input.
+
+    :func:`probe_image` and :func:`load_image` take one where they take a path; messages
+    call it by ``name``.
+    """
+
+    data: bytes
+    name: str = "standard input"
+
+    def __str__(self) -> str:
+        return self.name
+
+
+def _source(path) -> Path | ImageBytes:
+    """A path checked to be a regular file (see :func:`regular_file`), or the bytes as given."""
+    return path if isinstance(path, ImageBytes) else regular_file(path)
+
+
 def regular_file(path: str | os.PathLike) -> Path:
     """``path``, checked to be a regular file before anything opens it.
 
@@ -113,11 +133,13 @@ def _check_limit(max_megapixels: float) -> int:
     return int(max_megapixels * 1e6)
 
 
-def _open(path: Path):
+def _open(path: Path | ImageBytes):
     from PIL import Image, UnidentifiedImageError
 
     Image.MAX_IMAGE_PIXELS = None  # we check the size ourselves, before decoding
     try:
+        if isinstance(path, ImageBytes):
+            return Image.open(io.BytesIO(path.data))
         return Image.open(path)  # reads the header only, never a whole large non-image
     except UnidentifiedImageError:
         raise ImageError(f"{path}: not an image file Pillow can read") from None
@@ -146,14 +168,14 @@ def _header(im, path: Path) -> ImageHeader:
 
 
 def probe_image(
-    path: str | os.PathLike, max_megapixels: float = DEFAULT_MAX_MEGAPIXELS
+    path: str | os.PathLike | ImageBytes, max_megapixels: float = DEFAULT_MAX_MEGAPIXELS
 ) -> ImageHeader:
     """The header of an image file: its size, channels and bit depth, nothing decoded.
 
     Raises :class:`ImageError` for a missing file, a folder, a pipe or device, a file that
     is no image, and an image beyond ``max_megapixels``.
     """
-    path = regular_file(path)
+    path = _source(path)
     limit = _check_limit(max_megapixels)
     with _open(path) as im:
         header = _header(im, path)
@@ -170,15 +192,18 @@ def _check_size(header: ImageHeader, path: Path, limit: int, max_megapixels: flo
         )
 
 
-def load_image(path: str | os.PathLike, max_megapixels: float = DEFAULT_MAX_MEGAPIXELS) -> Picture:
+def load_image(
+    path: str | os.PathLike | ImageBytes, max_megapixels: float = DEFAULT_MAX_MEGAPIXELS
+) -> Picture:
     """Read an image file: its pixels, upright, in its own bit depth, and its ICC profile.
 
     Pixels are uint8 or uint16 ``(H, W)`` / ``(H, W, C)`` arrays (float32 for float
     TIFFs), C = 2 (grey+alpha), 3 (RGB) or 4 (RGBA), turned as the EXIF orientation says.
     Raises :class:`ImageError` with a readable message for missing, unreadable, corrupt or
-    oversized files, and for anything that is not a regular file.
+    oversized files, and for anything that is not a regular file.  ``path`` may be an
+    :class:`ImageBytes` (standard input).
     """
-    path = regular_file(path)
+    path = _source(path)
     limit = _check_limit(max_megapixels)
     with _open(path) as im:
         header = _header(im, path)
@@ -289,11 +314,15 @@ def _from_pil(im) -> np.ndarray:
     return np.asarray(im.convert("RGBA" if has_alpha else "RGB")).copy()
 
 
-def _read_png16(path: Path) -> np.ndarray:
+def _read_png16(path: Path | ImageBytes) -> np.ndarray:
     import png
 
+    if isinstance(path, ImageBytes):
+        reader = png.Reader(bytes=path.data)
+    else:
+        reader = png.Reader(filename=str(path))
     try:
-        w, h, rows, info = png.Reader(filename=str(path)).asDirect()
+        w, h, rows, info = reader.asDirect()
         planes = info["planes"]
         a = np.vstack([np.asarray(r, np.uint16) for r in rows]).reshape(h, w, planes)
     except (png.Error, zlib.error) as e:

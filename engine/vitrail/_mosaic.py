@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib
+import logging
 from collections.abc import Iterator
 
 import numpy as np
@@ -17,6 +18,10 @@ from ._schema import ParamError, Params
 from ._voronoi import CpuBackend
 
 __all__ = ["optimize", "refine", "render", "stained_glass", "flat_image"]
+
+log = logging.getLogger("vitrail")
+# (asked, chosen) pairs already logged: a batch or an animation says it once a process.
+_said: set[tuple[str, str]] = set()
 
 
 def _params(params: Params | None, overrides: dict) -> Params:
@@ -52,6 +57,16 @@ def _gl_thread(params: Params) -> Iterator[None]:
 
 
 def _backend(params: Params):
+    """The backend ``params.backend`` asks for, logged (INFO) the first time it is chosen."""
+    backend = _choose_backend(params)
+    said = (params.backend, backend.name)
+    if said not in _said:
+        _said.add(said)
+        log.info("vitrail: backend: %s (asked for %s)", backend.name, params.backend)
+    return backend
+
+
+def _choose_backend(params: Params):
     # See _voronoi.VoronoiBackend.
     if params.backend == "cpu":
         return CpuBackend()

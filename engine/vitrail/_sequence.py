@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from . import _janitor
+from ._defaults import DEFAULT_RATE
 from ._io import (
     DEFAULT_MAX_MEGAPIXELS,
     RASTER_SUFFIXES,
@@ -51,8 +52,6 @@ __all__ = [
 
 VIDEO_SUFFIXES = {".mp4", ".m4v", ".mov", ".mkv", ".webm", ".avi"}
 ANIMATED_SUFFIXES = {".gif", ".webp"}
-#: Frame rate of image sequences, which do not carry one.
-DEFAULT_RATE = Fraction(24)
 # Codec per container, in order of preference (ffmpeg names).
 _CODECS = {".webm": ("libvpx-vp9",), ".avi": ("mpeg4",)}
 _DEFAULT_CODECS = ("libx264", "libopenh264", "mpeg4")

@@ -1,62 +1,118 @@
 """The ``vitrail`` command line: one more host of the engine.
 
-Every parameter option is generated from :data:`vitrail.SCHEMA`.
+Every parameter option is generated from :data:`vitrail.SCHEMA`.  This module holds the
+parser, the progress display, the messages and the exit codes; it imports no numpy, so
+``vitrail --version`` and ``vitrail --help`` answer at once.  The commands' work lives in
+:mod:`vitrail._cli_mosaic` and :mod:`vitrail._cli_animate`, loaded when a command runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import logging
 import math
-import os
 import signal
 import sys
 import time
-from importlib import resources
-from pathlib import Path
 
-from . import _mosaic
 from ._budget import (
     LONG_JOB_SECONDS,
     Budget,
     available_memory,
-    estimate,
     format_bytes,
     format_seconds,
 )
-from ._io import (
-    DEFAULT_MAX_MEGAPIXELS,
-    RASTER_SUFFIXES,
-    check_encodable,
-    check_output_path,
-    load_image,
-    probe_image,
-    read_image,
-    write_image,
-)
-from ._pattern import Pattern, SiteError
-from ._pixels import ImageError
+from ._defaults import DEFAULT_MAX_MEGAPIXELS
 from ._progress import Cancelled
-from ._render import check_glass_shows
-from ._schema import SCHEMA, Param, ParamError, Params
+from ._schema import SCHEMA, Param, ParamError
+from ._version import __version__
 
 __all__ = ["main", "build_parser"]
+
+log = logging.getLogger("vitrail")
 
 
 class CliError(Exception):
     """A problem the user can fix; printed without a traceback."""
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (a job queue cancelling the task, ``kill``): cleaned up like Ctrl-C."""
+
+
+# --- messages ----------------------------------------------------------------------------
+
+# Whether a progress bar has drawn on the terminal's current line (``\r``, no newline):
+# a message then starts a line of its own; otherwise it starts where it is, so that an
+# error is one line, with no empty line before it.
+_line_open = False
+
+
+def say(text: str) -> None:
+    """Print one message (``vitrail: error: ...``, ``vitrail: note: ...``) on stderr."""
+    global _line_open
+    if _line_open:
+        sys.stderr.write("\n")
+        _line_open = False
+    print(text, file=sys.stderr)
+
+
+class _SayHandler(logging.Handler):
+    """The ``vitrail`` logger's records, through :func:`say` (to the stderr of the moment)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            say(self.format(record))
+        except Exception:  # a log line must never stop the work
+            self.handleError(record)
+
+
+def _configure_logging(verbose: bool):
+    """Send the ``vitrail`` logger's records to stderr: INFO and above with ``-v``, else
+    warnings only (as Python prints them unconfigured).  Returns the undo."""
+    logger = logging.getLogger("vitrail")
+    handler = _SayHandler()
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    before = (logger.level, logger.propagate)
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO if verbose else logging.WARNING)
+    logger.propagate = False
+
+    def undo() -> None:
+        logger.removeHandler(handler)
+        logger.level, logger.propagate = before
+
+    return undo
+
+
+# --- options from the schema -------------------------------------------------------------
+
+
 def _option(p: Param) -> str:
     return "--" + p.name.replace("_", "-")
+
+
+def _number(p: Param, value) -> str:
+    """An int parameter's bound as an integer (2147483647, not 2.14748e+09)."""
+    return str(int(value)) if p.kind == "int" else f"{value:g}"
+
+
+def _sentence(text: str) -> str:
+    return text.rstrip().rstrip(".")
 
 
 def _describe(p: Param) -> str:
     text = f"{p.label}: {p.help}"
     if p.kind in ("int", "float"):
         unit = f" {p.unit}" if p.unit else ""
-        text += f" [{p.minimum:g} to {p.maximum:g}{unit}; default {p.default:g}]"
+        text += (
+            f" [{_number(p, p.minimum)} to {_number(p, p.maximum)}{unit}; "
+            f"default {_number(p, p.default)}]"
+        )
     elif p.kind == "choice":
-        text += " " + "; ".join(f"{c.nick}: {c.help}" for c in p.choices)
+        # Each choice's help is a sentence of its own; joined, they read as one list.
+        text += " " + "; ".join(f"{c.nick}: {_sentence(c.help)}" for c in p.choices) + "."
         text += f" [default {p.default}]"
     else:
         text += f" [default {p.default}]"
@@ -95,57 +151,90 @@ def _given(args: argparse.Namespace) -> dict:
     return {p.name: getattr(args, p.name) for p in SCHEMA if hasattr(args, p.name)}
 
 
+# --- progress ----------------------------------------------------------------------------
+
+
 class ProgressBar:
-    """A one-line progress bar on stderr (stage lines only when stderr is not a terminal)."""
+    """A one-line progress bar on stderr (stage lines only when stderr is not a terminal).
+
+    It also clocks the stages (:meth:`times`) for ``-v``.  For a batch, :meth:`item`
+    starts the next input: the bar then reads ``[2/5] local step``, and where stderr is no
+    terminal one line names each input instead of a line a stage.
+    """
 
     def __init__(self, quiet: bool) -> None:
         self.quiet = quiet
         self.tty = sys.stderr.isatty()
         self.stage = None
         self.start = time.perf_counter()
+        self.prefix = ""
+        self.batch = False
+        self._clock: dict[str, float] = {}
+        self._since = self.start
+
+    def item(self, number: int, total: int, name: str) -> None:
+        """The batch moves on to input ``number`` of ``total`` (called ``name``)."""
+        global _line_open
+        self.batch = True
+        self.prefix = f"[{number}/{total}] "
+        self.stage = None
+        self._clock = {}
+        self._since = time.perf_counter()
+        if not self.quiet and not self.tty:
+            sys.stderr.write(f"{self.prefix}{name}...\n")
+
+    def mark(self, stage: str) -> None:
+        """Start clocking ``stage`` (time up to now goes to the stage before)."""
+        now = time.perf_counter()
+        if self.stage is not None:
+            self._clock[self.stage] = self._clock.get(self.stage, 0.0) + now - self._since
+        self._since = now
+        self.stage = stage
+
+    def times(self) -> dict[str, float]:
+        """Seconds per stage so far (of the current input, in a batch), in stage order."""
+        self.mark(self.stage)
+        return dict(self._clock)
 
     def __call__(self, stage: str, fraction: float) -> None:
+        global _line_open
+        changed = stage != self.stage
+        if changed:
+            self.mark(stage)
         if self.quiet:
             return
         if self.tty:
             bar = "#" * int(fraction * 30)
-            sys.stderr.write(f"\r{stage:<14} [{bar:<30}] {fraction * 100:5.1f}%")
+            sys.stderr.write(f"\r{self.prefix}{stage:<14} [{bar:<30}] {fraction * 100:5.1f}%")
             sys.stderr.flush()
-        elif stage != self.stage:
+            _line_open = True
+        elif changed and not self.batch:
             sys.stderr.write(f"{stage}...\n")
-        self.stage = stage
+
+    def clear(self) -> None:
+        """Wipe the bar's line, so that a line on stdout can take it."""
+        global _line_open
+        if _line_open and self.tty:
+            sys.stderr.write("\r" + " " * 60 + "\r")
+            sys.stderr.flush()
+            _line_open = False
 
     def done(self) -> None:
+        global _line_open
         if not self.quiet and self.tty:
             elapsed = time.perf_counter() - self.start
             sys.stderr.write(f"\rdone in {elapsed:.1f} s" + " " * 40 + "\n")
+            _line_open = False
 
 
-def _same_file(a: Path, b: Path) -> bool:
-    try:
-        return a.exists() and b.exists() and os.path.samefile(a, b)
-    except OSError:
-        return False
+def format_times(times: dict[str, float]) -> str:
+    """``2.1 s: initial sites 0.1 s, global step 0.5 s, ...`` for ``-v``."""
+    total = sum(times.values())
+    parts = ", ".join(f"{stage} {seconds:.2f} s" for stage, seconds in times.items())
+    return f"{total:.2f} s: {parts}"
 
 
-def _check_output(path: Path, inputs: list[Path], suffixes: set[str] | None = None) -> None:
-    """Refuse an output that names an input, has an unknown suffix (``suffixes``; None:
-    any) or cannot be written where it is: all before any work."""
-    for src in inputs:
-        if _same_file(path, src) or path.resolve() == src.resolve():
-            raise CliError(f"refusing to overwrite the input file {src}; choose another output")
-    check_output_path(path, suffixes)
-
-
-def _check_distinct(outputs: dict[str, Path]) -> None:
-    """Two outputs with one name would leave only the last one written, under a name
-    that promises the other."""
-    flags = list(outputs)
-    for k, a in enumerate(flags):
-        for b in flags[k + 1 :]:
-            pa, pb = outputs[a], outputs[b]
-            if _same_file(pa, pb) or pa.resolve() == pb.resolve():
-                raise CliError(f"{a} and {b} both name {pa}; give each its own name")
+# --- checks shared by the commands -------------------------------------------------------
 
 
 def finite_positive(text: str) -> float:
@@ -200,162 +289,11 @@ def note_long_job(budget: Budget, quiet: bool, frames: int = 1) -> None:
     seconds = budget.seconds * frames
     if quiet or seconds < LONG_JOB_SECONDS:
         return
-    print(
+    say(
         f"vitrail: note: {budget.cells:,} cells on {budget.pixels / 1e6:.1f} megapixels is a "
         f"long job ({format_seconds(seconds)} on one core, about {format_bytes(budget.bytes)} "
-        "of memory); a larger --cell-size (or fewer --cells) is much faster",
-        file=sys.stderr,
+        "of memory); a larger --cell-size (or fewer --cells) is much faster"
     )
-
-
-class _Written:
-    """Which outputs a run has replaced, read from the files themselves.
-
-    A file counts as written when its identity (inode, time, size) differs from the one
-    it had before the run, so what is reported stays true whenever the run stopped, even
-    between the rename and the next line of Python.
-    """
-
-    def __init__(self, outputs: dict[str, Path]) -> None:
-        self.outputs = outputs
-        self.before = {flag: _identity(path) for flag, path in outputs.items()}
-
-    def flags(self) -> list[str]:
-        return [
-            flag
-            for flag, path in self.outputs.items()
-            if (now := _identity(path)) is not None and now != self.before[flag]
-        ]
-
-    def summary(self) -> str:
-        done = self.flags()
-        if not done:
-            return "nothing was written"
-        wrote = ", ".join(str(self.outputs[f]) for f in done)
-        rest = [str(self.outputs[f]) for f in self.outputs if f not in done]
-        return f"wrote {wrote}" + (f"; not written: {', '.join(rest)}" if rest else "")
-
-
-def _identity(path: Path):
-    try:
-        st = os.stat(path)
-    except OSError:
-        return None
-    return (st.st_dev, st.st_ino, st.st_mtime_ns, st.st_size)
-
-
-_DTYPES = {1: "uint8", 2: "uint16", 4: "float32"}
-
-
-def run_mosaic(args: argparse.Namespace) -> int:
-    src = Path(args.input)
-    out = Path(args.output)
-    if args.sites and args.density:
-        raise CliError(
-            "--density does nothing with --sites: the layout's sites are refined where they "
-            "are, not placed again; drop --density, or --sites to place new sites"
-        )
-    inputs = [src] + [Path(p) for p in (args.sites, args.density) if p]
-    outputs = {"-o": out}
-    for flag, value in (("--svg", args.svg), ("--pattern", args.pattern),
-                        ("--save-sites", args.save_sites)):  # fmt: skip
-        if value:
-            outputs[flag] = Path(value)
-    # Everything that can be known before the work is checked before it: the files, the
-    # outputs, the parameters, the sizes and the memory.
-    header = probe_image(src, args.max_megapixels)
-    for flag, target in outputs.items():
-        _check_output(target, inputs, RASTER_SUFFIXES | {".svg"} if flag == "-o" else None)
-    _check_distinct(outputs)
-    if out.suffix.lower() != ".svg":
-        check_encodable(out, _DTYPES[header.bytes_per_sample], header.channels)
-    given = _given(args)
-    layout = Pattern.load(args.sites) if args.sites else None
-    params = layout.params.replace(**given) if layout else Params(**given)
-    size = (header.height, header.width)
-    if layout is not None and tuple(layout.shape) != size:
-        raise ImageError(
-            f"{src} is {header.width}x{header.height} but the site layout {args.sites} was "
-            f"made for {layout.shape[1]}x{layout.shape[0]}; use the image the sites belong to"
-        )
-    extra = 0
-    if args.density:
-        dh = probe_image(args.density, args.max_megapixels)
-        if (dh.height, dh.width) != size:
-            raise ImageError(
-                f"the density map {args.density} is {dh.width}x{dh.height} but {src} is "
-                f"{header.width}x{header.height}; give a density map of the same size"
-            )
-        extra = dh.decoded_bytes
-    check_glass_shows(size, params)
-    budget = estimate(
-        header.width,
-        header.height,
-        params,
-        decoded_bytes=header.decoded_bytes + extra,
-        cells=len(layout) if layout is not None else None,
-    )
-    check_memory(budget, args.max_memory)
-    note_long_job(budget, args.quiet)
-
-    written = _Written(outputs)
-    bar = ProgressBar(args.quiet)
-    try:
-        picture = load_image(src, args.max_megapixels)
-        image = picture.pixels
-        if layout is not None:
-            pattern = _mosaic.refine(image, layout, params, progress=bar)
-        else:
-            density = read_image(args.density, args.max_megapixels) if args.density else None
-            pattern = _mosaic.optimize(image, params, density=density, progress=bar)
-        bar("rendering", 0.0)
-        icc = picture.icc_profile
-
-        def main_output() -> None:
-            if out.suffix.lower() == ".svg":
-                _write_svg(out, pattern, params, cutting=False)
-            else:
-                write_image(out, _mosaic.render(pattern, params, like=image), icc_profile=icc)
-
-        steps = {
-            "-o": main_output,
-            "--svg": lambda: _write_svg(outputs["--svg"], pattern, params, cutting=False),
-            "--pattern": lambda: _write_svg(outputs["--pattern"], pattern, params, cutting=True),
-            "--save-sites": lambda: pattern.save(outputs["--save-sites"]),
-        }
-        failed = []
-        for flag in outputs:
-            try:
-                steps[flag]()
-            except (OSError, ImageError) as e:
-                if flag == "-o":
-                    raise
-                why = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
-                failed.append(f"{flag} {outputs[flag]} ({why})")
-    except Terminated:
-        bar.done()
-        print(f"\nvitrail: terminated; {written.summary()}", file=sys.stderr)
-        return 130
-    except (KeyboardInterrupt, Cancelled):
-        bar.done()
-        print(f"\nvitrail: interrupted; {written.summary()}", file=sys.stderr)
-        return 130
-    except MemoryError:
-        print(f"\nvitrail: error: {_OUT_OF_MEMORY}; {written.summary()}", file=sys.stderr)
-        return 1
-    except OSError as e:
-        print(f"\nvitrail: error: {_reason(e)}; {written.summary()}", file=sys.stderr)
-        return 1
-    bar.done()
-    if failed:
-        print(
-            f"\nvitrail: error: could not write {'; '.join(failed)}; {written.summary()}",
-            file=sys.stderr,
-        )
-        return 1
-    if not args.quiet:
-        print(f"wrote {out} ({len(pattern)} cells)")
-    return 0
 
 
 _OUT_OF_MEMORY = (
@@ -371,29 +309,51 @@ def _reason(e: BaseException) -> str:
     return str(e)
 
 
-def _write_svg(path: Path, pattern: Pattern, params: Params, *, cutting: bool) -> None:
-    from . import _svg
-
-    if cutting:
-        _svg.save_cutting_pattern_svg(path, pattern, params)
-    else:
-        _svg.save_mosaic_svg(path, pattern, params)
+# --- the parser --------------------------------------------------------------------------
 
 
-def run_demo(args: argparse.Namespace) -> int:
-    sample = resources.files("vitrail") / "data" / "chelsea.png"
-    out = Path(args.output)
-    _check_output(out, [], RASTER_SUFFIXES)
-    check_encodable(out, "uint8", 3)
-    with resources.as_file(sample) as path:
-        image = read_image(path)
-    bar = ProgressBar(args.quiet)
-    params = Params(**_given(args))
-    result = _mosaic.stained_glass(image, params, progress=bar)
-    write_image(out, result)
-    bar.done()
-    print(f"wrote the stained-glass mosaic of the bundled sample photo to {out.resolve()}")
-    return 0
+def add_memory_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--max-memory",
+        type=finite_positive,
+        metavar="GB",
+        default=None,
+        help="refuse jobs estimated to need more memory than this, in GB [default: the "
+        "memory available when the job starts]",
+    )
+
+
+def add_max_megapixels(parser: argparse.ArgumentParser, what: str = "images") -> None:
+    parser.add_argument(
+        "--max-megapixels",
+        type=finite_positive,
+        metavar="X",
+        default=DEFAULT_MAX_MEGAPIXELS,
+        help=f"refuse {what} of more than X megapixels (decompression-bomb guard) "
+        f"[default {DEFAULT_MAX_MEGAPIXELS:g}]",
+    )
+
+
+def add_output_options(parser: argparse.ArgumentParser) -> None:
+    """``-q`` and ``-v``, the same on every command."""
+    parser.add_argument(
+        "-q", "--quiet", action="store_true", help="no progress bar and no closing line"
+    )
+    parser.add_argument(
+        "-v",
+        "--verbose",
+        action="store_true",
+        help="say which backend runs, how many cells each image has and where the time went",
+    )
+
+
+def _runs(module: str, function: str):
+    """``args.run`` of a command: its module is imported only when the command runs."""
+
+    def run(args: argparse.Namespace) -> int:
+        return getattr(importlib.import_module(f"{__package__}.{module}"), function)(args)
+
+    return run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -401,15 +361,39 @@ def build_parser() -> argparse.ArgumentParser:
         prog="vitrail",
         description="Voronoi stained-glass mosaics of photographs (Dobashi et al.).",
     )
+    parser.add_argument("--version", action="version", version=f"vitrail {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    m = sub.add_parser("mosaic", help="make the mosaic of one image")
-    m.add_argument("input", help="image file (PNG, TIFF, JPEG, WebP, BMP; 8 or 16 bit)")
+    m = sub.add_parser(
+        "mosaic",
+        help="make the mosaic of one image or of several",
+        description="Make the stained-glass mosaic of each input image.  Several inputs "
+        "are done in one process (much faster than one run each); every output is checked "
+        "before the first one starts, and the batch stops at the first input that fails, "
+        "saying which outputs were written.",
+    )
+    m.add_argument(
+        "inputs",
+        nargs="+",
+        metavar="IN",
+        help="image file (PNG, TIFF, JPEG, WebP, BMP; 8 or 16 bit), or - to read one image "
+        "from standard input",
+    )
     m.add_argument(
         "-o",
         "--output",
         required=True,
-        help="output file; the type follows the suffix (.png .tif .jpg .webp .svg)",
+        metavar="OUT",
+        help="output file; the type follows the suffix (.png .tif .jpg .webp .svg); - for "
+        "standard output (type from --format); for several inputs an existing folder, or a "
+        "name ending in /, or a template such as 'out/{stem}-glass.png' ({stem} {name} "
+        "{suffix} {index})",
+    )
+    m.add_argument(
+        "--format",
+        choices=("png", "tif", "jpg", "webp", "bmp", "svg"),
+        help="type of the output where no file suffix names it: -o - and output folders "
+        "[default png]",
     )
     m.add_argument(
         "--density",
@@ -426,22 +410,19 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SVG",
         help="also write a numbered cutting pattern with a glass colour legend",
     )
-    m.add_argument(
-        "--max-megapixels",
-        type=finite_positive,
-        default=DEFAULT_MAX_MEGAPIXELS,
-        help="refuse larger images (decompression-bomb guard) [%(default)s]",
-    )
+    add_max_megapixels(m)
     add_memory_option(m)
-    m.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    add_output_options(m)
     add_schema_options(m, skip_groups=("animation",))
-    m.set_defaults(run=run_mosaic)
+    m.set_defaults(run=_runs("_cli_mosaic", "run_mosaic"))
 
     d = sub.add_parser("demo", help="make the mosaic of a bundled sample photo")
-    d.add_argument("-o", "--output", default="vitrail-demo.png", help="[%(default)s]")
-    d.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    d.add_argument(
+        "-o", "--output", metavar="OUT", default="vitrail-demo.png", help="[default %(default)s]"
+    )
+    add_output_options(d)
     add_schema_options(d, skip_groups=("animation",))
-    d.set_defaults(run=run_demo)
+    d.set_defaults(run=_runs("_cli_mosaic", "run_demo"))
 
     from . import _cli_animate  # imports this module, so it is loaded only now
 
@@ -449,19 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def add_memory_option(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--max-memory",
-        type=finite_positive,
-        metavar="GB",
-        default=None,
-        help="refuse jobs estimated to need more memory than this, in GB [the memory "
-        "available when the job starts]",
-    )
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM (a job queue cancelling the task, ``kill``): cleaned up like Ctrl-C."""
+# --- running -----------------------------------------------------------------------------
 
 
 def _terminate_as_interrupt():
@@ -474,6 +443,15 @@ def _terminate_as_interrupt():
         return None
 
 
+def _user_errors() -> tuple[type[BaseException], ...]:
+    # Loaded here, not at the top: their modules import numpy (and a command that raised
+    # one has loaded them already).
+    from ._pattern import SiteError
+    from ._pixels import ImageError
+
+    return (ParamError, SiteError, ImageError, CliError)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the ``vitrail`` command; returns the exit status.
 
@@ -481,33 +459,39 @@ def main(argv: list[str] | None = None) -> int:
     worker died); 2: what was asked cannot work (a bad option, file or parameter: the
     message says what to change); 130: interrupted (Ctrl-C, SIGTERM).
     """
+    global _line_open
+    _line_open = False
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
+    undo_logging = _configure_logging(getattr(args, "verbose", False))
     previous = _terminate_as_interrupt()
     try:
         return args.run(args)
-    except (ParamError, SiteError, ImageError, CliError) as e:
-        print(f"\nvitrail: error: {e}", file=sys.stderr)
-        return 2
     except Cancelled:
-        print("\nvitrail: cancelled; nothing was written", file=sys.stderr)
+        say("vitrail: cancelled; nothing was written")
         return 130
     except Terminated:
-        print("\nvitrail: terminated; nothing was written", file=sys.stderr)
+        say("vitrail: terminated; nothing was written")
         return 130
     except KeyboardInterrupt:
-        print("\nvitrail: interrupted; nothing was written", file=sys.stderr)
+        say("vitrail: interrupted; nothing was written")
         return 130
     except MemoryError:
-        print(f"\nvitrail: error: {_OUT_OF_MEMORY}; nothing was written", file=sys.stderr)
+        say(f"vitrail: error: {_OUT_OF_MEMORY}; nothing was written")
         return 1
     except OSError as e:
-        print(f"\nvitrail: error: {_reason(e)}", file=sys.stderr)
+        say(f"vitrail: error: {_reason(e)}")
         return 1
+    except Exception as e:
+        if not isinstance(e, _user_errors()):
+            raise
+        say(f"vitrail: error: {e}")
+        return 2
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        undo_logging()
 
 
 if __name__ == "__main__":  # pragma: no cover
