@@ -9,10 +9,12 @@ import io
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
+from synthetic import flat_shapes
 
 import vitrail
 from vitrail import _mosaic
@@ -296,3 +298,115 @@ def test_help_has_no_glitches():
     mosaic = " ".join(list(_helps())[1].split())
     assert "[0 to 2147483647; default 0]" in mosaic
     assert "--max-megapixels X" in mosaic
+
+
+# --- animate: the sound and the colour of the video --------------------------------------
+
+
+def _clip(n=9):
+    full = (flat_shapes(64, 128) * 255).astype(np.uint8)
+    return [full[8:40, 2 * i : 2 * i + 48].copy() for i in range(n)]
+
+
+@pytest.fixture
+def talking_video(tmp_path):
+    """A 9-frame H.264 video with an AAC sound track (a 440 Hz tone)."""
+    av = pytest.importorskip("av")
+    path = tmp_path / "talk.mp4"
+    with av.open(str(path), "w") as container:
+        video = container.add_stream("libx264", rate=24)
+        video.width, video.height, video.pix_fmt = 48, 32, "yuv420p"
+        audio = container.add_stream("aac", rate=48000)
+        for frame in _clip():
+            for packet in video.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):
+                container.mux(packet)
+        for packet in video.encode(None):
+            container.mux(packet)
+        t = np.arange(48000 * 9 // 24) / 48000
+        tone = (0.3 * np.sin(2 * np.pi * 440 * t)).astype(np.float32)[None]
+        sound = av.AudioFrame.from_ndarray(tone, format="flt", layout="mono")
+        sound.sample_rate = 48000
+        for packet in [*audio.encode(sound), *audio.encode(None)]:
+            container.mux(packet)
+    return path
+
+
+def _audio_packets(path):
+    import av
+
+    with av.open(str(path)) as container:
+        if not container.streams.audio:
+            return None
+        stream = container.streams.audio[0]
+        name = stream.codec_context.name
+        return name, sum(1 for p in container.demux(stream) if p.size)
+
+
+FAST_VIDEO = ["--cell-size", "8", "--global-iterations", "5", "--local-sweeps", "3"]
+FAST_VIDEO += ["--key-every", "4", "--workers", "1"]
+
+
+@pytest.mark.parametrize("suffix", [".mp4", ".mkv", ".mov"])
+def test_animate_copies_the_sound_where_the_container_takes_it(
+    tmp_path, talking_video, capsys, suffix
+):
+    out = tmp_path / f"glass{suffix}"
+    assert main(["animate", str(talking_video), "-o", str(out), *FAST_VIDEO]) == 0
+    assert "with the input's aac audio" in capsys.readouterr().out
+    assert _audio_packets(out) == _audio_packets(talking_video)
+
+
+@pytest.mark.parametrize(
+    "output, extra, message",
+    [
+        ("glass.webm", [], "dropped the input's audio: .webm cannot hold aac audio as it is"),
+        ("glass.gif", [], "an animated image holds no sound"),
+        ("frames/", [], "an image sequence holds no sound"),
+        ("glass.mkv", ["--frames", "1-5"], "--frames makes a chunk"),
+    ],
+)
+def test_animate_says_when_it_drops_the_sound(
+    tmp_path, talking_video, capsys, output, extra, message
+):
+    out = f"{tmp_path}/{output}"  # a trailing / names a folder
+    assert main(["animate", str(talking_video), "-o", out, *FAST_VIDEO, *extra]) == 0
+    err = capsys.readouterr().err
+    assert "vitrail: note: dropped the input's" in err and message in err, err
+    if Path(out).suffix in (".webm", ".mkv"):
+        assert _audio_packets(out) is None
+
+
+def test_quiet_animate_drops_the_sound_without_a_word(tmp_path, talking_video, capsys):
+    out = tmp_path / "glass.gif"
+    assert main(["animate", str(talking_video), "-o", str(out), *FAST_VIDEO, "-q"]) == 0
+    assert capsys.readouterr() == ("", "")
+
+
+@pytest.mark.parametrize("suffix", [".mp4", ".webm"])
+def test_video_is_tagged_bt709_limited_and_decodes_to_its_colours(tmp_path, suffix):
+    av = pytest.importorskip("av")
+    from vitrail._sequence import VideoWriter
+
+    # Saturated colours: BT.601 and BT.709 matrices differ most there (by about 20 levels
+    # of green for pure red), so an untagged or mistagged conversion shows.
+    colours = [(220, 20, 30), (20, 200, 40), (30, 40, 210), (128, 128, 128)]
+    frames = [np.full((32, 48, 3), c, np.uint8) for c in colours]
+    path = tmp_path / f"flat{suffix}"
+    with VideoWriter(path, 24) as writer:
+        for i, f in enumerate(frames):
+            writer.write(i, f)
+    with av.open(str(path)) as container:
+        stream = container.streams.video[0]
+        context = stream.codec_context
+        # libavutil/pixfmt.h: 1 is BT.709 (matrix, primaries, transfer), 1 is "tv" range.
+        tags = (context.colorspace, context.color_primaries, context.color_trc)
+        assert tags == (1, 1, 1) and context.color_range == 1
+        decoded = [
+            f.reformat(format="rgb24", src_colorspace="ITU709", src_color_range="MPEG")
+            .to_ndarray()
+            .reshape(-1, 3)
+            .mean(axis=0)
+            for f in container.decode(stream)
+        ]
+    for got, want in zip(decoded, colours, strict=True):
+        assert np.abs(got - np.array(want)).max() <= 4, (got, want)

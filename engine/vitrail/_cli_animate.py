@@ -186,6 +186,30 @@ def _check_not_inputs(output: str, writer, inputs: list[Path], planned: range) -
         raise CliError(f"refusing to overwrite the input file {output}; choose another output")
 
 
+def _carry_audio(source, writer, video_writer: type, *, whole: bool) -> str | None:
+    """Copy the input video's sound to the output where it can go as it is; returns what
+    happened to it (``with the input's aac audio``, ``dropped the audio: ...``), or None
+    when the input had none."""
+    codec = getattr(source, "audio", None)
+    if codec is None:
+        return None
+    if not isinstance(writer, video_writer):
+        kind = "an image sequence" if hasattr(writer, "path_for") else "an animated image"
+        return f"dropped the input's {codec} audio: {kind} holds no sound; write a video to keep it"
+    if not whole:
+        return (
+            f"dropped the input's {codec} audio: --frames makes a chunk, whose sound would not "
+            "line up once the chunks are joined; add the sound to the joined video"
+        )
+    from ._pixels import ImageError
+
+    try:
+        writer.copy_audio(source.path)
+    except ImageError as e:
+        return f"dropped the input's audio: {e}; .mkv holds any audio"
+    return f"with the input's {codec} audio"
+
+
 def resume_command(argv: list[str], start: int, stop: int | None) -> str:
     """The command line of this run with ``--frames start-[stop]`` in place of any other."""
     kept, skip = [], False
@@ -209,7 +233,14 @@ def run_animate(args: argparse.Namespace) -> int:
     from ._animate import Animator, KeyFrames
     from ._pixels import ImageError
     from ._render import check_glass_shows
-    from ._sequence import ImageSequence, ImageSequenceWriter, open_frames, open_writer, rate_of
+    from ._sequence import (
+        ImageSequence,
+        ImageSequenceWriter,
+        VideoWriter,
+        open_frames,
+        open_writer,
+        rate_of,
+    )
 
     params = Params(**_given(args))
     source = open_frames(args.inputs, max_megapixels=args.max_megapixels)
@@ -243,9 +274,12 @@ def run_animate(args: argparse.Namespace) -> int:
     try:
         _check_not_inputs(text, writer, inputs, planned)
         writer.check(start, {1: "uint8", 2: "uint16", 4: "float32"}[depth], channels)
+        sound = _carry_audio(source, writer, VideoWriter, whole=start == FIRST and stop is None)
     except BaseException:
         writer.abort()
         raise
+    if sound and sound.startswith("dropped") and not args.quiet:
+        say(f"vitrail: note: {sound}")
     total = None if end is None else end - start + 1
     bar = ProgressBar(args.quiet)
     written = []
@@ -339,8 +373,9 @@ def run_animate(args: argparse.Namespace) -> int:
         final = KeyFrames(params.key_every, FIRST, written[-1])
         n_keys = len(final.keys(written[0], written[-1]))
         where = writer.path.parent if sequence else writer.path
+        with_sound = f", {sound}" if sound and not sound.startswith("dropped") else ""
         print(
             f"wrote {where} (frames {written[0]}-{written[-1]}: {len(written)} frames, "
-            f"{n_keys} key frames, {float(rate):g} fps)"
+            f"{n_keys} key frames, {float(rate):g} fps{with_sound})"
         )
     return 0

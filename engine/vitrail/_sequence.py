@@ -43,6 +43,8 @@ __all__ = [
     "FrameWriter",
     "ImageSequenceWriter",
     "VideoWriter",
+    "COLOUR_TAGS",
+    "audio_fits",
     "AnimatedImageWriter",
     "natural_key",
     "open_frames",
@@ -55,6 +57,23 @@ ANIMATED_SUFFIXES = {".gif", ".webp"}
 # Codec per container, in order of preference (ffmpeg names).
 _CODECS = {".webm": ("libvpx-vp9",), ".avi": ("mpeg4",)}
 _DEFAULT_CODECS = ("libx264", "libopenh264", "mpeg4")
+# Audio codecs each container takes as they are, copied without re-encoding (what
+# ffmpeg's muxers accept); Matroska takes any.
+_MP4_AUDIO = {"aac", "mp3", "ac3", "eac3", "alac", "opus", "flac"}
+_AUDIO_CODECS = {
+    ".mp4": _MP4_AUDIO,
+    ".m4v": _MP4_AUDIO,
+    ".mov": {"aac", "mp3", "ac3", "alac", "pcm_s16le", "pcm_s16be", "pcm_s24le", "pcm_f32le"},
+    ".webm": {"opus", "vorbis"},
+    ".avi": {"mp3", "ac3", "pcm_s16le", "pcm_u8"},
+}
+# How the RGB frames become video (ffmpeg's names): BT.709, the matrix and primaries of
+# HD video and of sRGB, in limited ("tv") range, as players expect of H.264 and VP9.  The
+# same values convert the pixels and tag the stream, so a player decodes what was meant.
+COLOUR_TAGS = {"colorspace": "bt709", "color_primaries": "bt709", "color_trc": "bt709",
+               "color_range": "tv"}  # fmt: skip
+_AVCOL_BT709 = 1  # AVCOL_SPC_BT709 = AVCOL_PRI_BT709 = AVCOL_TRC_BT709 (libavutil/pixfmt.h)
+_AVCOL_RANGE_MPEG = 1  # limited range ("tv")
 _HASHES = re.compile(r"#+")
 _PRINTF = re.compile(r"%(0?\d*)d")
 
@@ -177,6 +196,12 @@ class VideoFile(FrameSource):
             with av.open(str(path)) as container:
                 if not container.streams.video:
                     raise ImageError(f"{path} has no video stream")
+                #: The codec of the first audio stream (ffmpeg's name), or None.
+                self.audio = (
+                    container.streams.audio[0].codec_context.name
+                    if container.streams.audio
+                    else None
+                )
                 stream = container.streams.video[0]
                 rate = stream.average_rate or stream.guessed_rate or stream.base_rate
                 self.rate = Fraction(rate) if rate else None
@@ -404,8 +429,18 @@ class _SingleFile(FrameWriter):
         _janitor.forget(self.tmp)
 
 
+def audio_fits(path: str | os.PathLike, codec: str) -> bool:
+    """Whether audio in ``codec`` can be copied as it is into the container ``path`` names."""
+    suffix = Path(path).suffix.lower()
+    return suffix == ".mkv" or codec in _AUDIO_CODECS.get(suffix, ())
+
+
 class VideoWriter(_SingleFile):
-    """A video file (PyAV): H.264 in .mp4/.mov/.mkv, VP9 in .webm, MPEG-4 in .avi."""
+    """A video file (PyAV): H.264 in .mp4/.mov/.mkv, VP9 in .webm, MPEG-4 in .avi.
+
+    Frames are converted to YUV with the BT.709 matrix in limited range and the stream is
+    tagged so (:data:`COLOUR_TAGS`); :meth:`copy_audio` carries a video's sound over.
+    """
 
     def __init__(self, path: str | os.PathLike, rate: Fraction, *, crf: int = 18) -> None:
         av = _import_av()
@@ -422,6 +457,41 @@ class VideoWriter(_SingleFile):
             self._remove()
             raise
         self.stream = None
+        self._audio = None  # (input container, its audio stream, the output's)
+
+    def copy_audio(self, source: str | os.PathLike) -> str:
+        """Copy ``source``'s first audio stream into this video, as it is (no
+        re-encoding), when the video is closed; call it before the first frame.
+
+        Returns the audio's codec name.  Raises :class:`ImageError` when the container
+        cannot hold it (see :func:`audio_fits`).
+        """
+        src = self.av.open(str(source))
+        try:
+            audio = src.streams.audio[0]
+            codec = audio.codec_context.name
+            if not audio_fits(self.path, codec):
+                raise ImageError(f"{self.path.suffix} cannot hold {codec} audio as it is")
+            self._audio = (src, audio, self.container.add_stream_from_template(audio))
+        except BaseException:
+            src.close()
+            raise
+        return codec
+
+    def _mux_audio(self) -> None:
+        if self._audio is None:
+            return
+        src, audio, out = self._audio
+        for packet in src.demux(audio):
+            if packet.dts is None:  # the demuxer's flush packet
+                continue
+            packet.stream = out
+            self.container.mux(packet)
+
+    def _close_audio(self) -> None:
+        if self._audio is not None:
+            self._audio[0].close()
+            self._audio = None
 
     def _open_stream(self, width: int, height: int) -> None:
         stream = self.container.add_stream(self.codec, rate=self.rate)
@@ -434,6 +504,9 @@ class VideoWriter(_SingleFile):
             )
         # 4:2:0 is what every player plays, but it needs even sizes; 4:4:4 keeps odd ones.
         stream.pix_fmt = "yuv444p" if odd else "yuv420p"
+        context = stream.codec_context
+        context.colorspace = context.color_primaries = context.color_trc = _AVCOL_BT709
+        context.color_range = _AVCOL_RANGE_MPEG
         if self.codec == "libx264":
             stream.options = {"crf": str(self.crf), "preset": "medium"}
         elif self.codec == "libvpx-vp9":
@@ -444,7 +517,13 @@ class VideoWriter(_SingleFile):
         rgb = _to_rgb8(image)
         if self.stream is None:
             self._open_stream(rgb.shape[1], rgb.shape[0])
-        frame = self.av.VideoFrame.from_ndarray(rgb, format="rgb24")
+        frame = self.av.VideoFrame.from_ndarray(rgb, format="rgb24").reformat(
+            format=self.stream.pix_fmt,
+            src_colorspace="ITU709",
+            dst_colorspace="ITU709",
+            src_color_range="JPEG",  # RGB is full range
+            dst_color_range="MPEG",
+        )
         for packet in self.stream.encode(frame):
             self.container.mux(packet)
         self.frames += 1
@@ -454,13 +533,17 @@ class VideoWriter(_SingleFile):
             if self.stream is not None:
                 for packet in self.stream.encode(None):
                     self.container.mux(packet)
+                self._mux_audio()
             self.container.close()
         except BaseException:
             self.abort()
             raise
+        finally:
+            self._close_audio()
         self._commit()
 
     def abort(self) -> None:
+        self._close_audio()
         try:
             self.container.close()
         except Exception:  # already broken; the file goes anyway
