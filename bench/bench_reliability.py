@@ -97,7 +97,7 @@ def deep16_corrupt(d: Path) -> None:
     import struct
     import zlib
 
-    from vitrail._io import write_image
+    from vitrail.cli._io import write_image
 
     write_image(d / "in.png", np.arange(64 * 64 * 3, dtype=np.uint16).reshape(64, 64, 3))
     data = bytearray((d / "in.png").read_bytes())
@@ -139,7 +139,7 @@ def _icc() -> bytes:
 
 
 def tiff16(d: Path) -> None:
-    from vitrail._io import write_image
+    from vitrail.cli._io import write_image
 
     rng = np.random.default_rng(1)
     a = rng.integers(0, 65535, (8, 8, 3), endpoint=True).astype(np.uint16)
@@ -147,7 +147,7 @@ def tiff16(d: Path) -> None:
 
 
 def frames(d: Path, n=12, deep_at=None, size=(40, 64)) -> None:
-    from vitrail._io import write_image
+    from vitrail.cli._io import write_image
 
     (d / "in").mkdir()
     rng = np.random.default_rng(2)
@@ -174,7 +174,7 @@ def upright_with_profile(d: Path, err: str) -> str:
 
 
 def sixteen_bit(d: Path, err: str) -> str:
-    from vitrail._io import read_image
+    from vitrail.cli._io import read_image
 
     return "" if read_image(d / "out.tif").dtype == np.uint16 else "output came out 8-bit"
 

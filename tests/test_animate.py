@@ -248,7 +248,7 @@ def test_cli_animated_image_keeps_frames_and_rate(tmp_path, frame_dir, suffix, u
 
 def test_video_round_trip_keeps_frame_count_and_rate(tmp_path, frame_dir):
     av = pytest.importorskip("av")
-    from vitrail._sequence import VideoWriter
+    from vitrail.cli._sequence import VideoWriter
 
     src = tmp_path / "in.mp4"
     with VideoWriter(src, Fraction(30000, 1001)) as writer:

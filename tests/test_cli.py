@@ -5,8 +5,8 @@ import pytest
 from PIL import Image
 
 from vitrail import Pattern
-from vitrail._io import read_image, write_image
 from vitrail.cli import main
+from vitrail.cli._io import read_image, write_image
 
 FAST = ["--cell-size", "8", "--global-iterations", "3", "--local-sweeps", "2", "-q"]
 

@@ -385,7 +385,7 @@ def test_quiet_animate_drops_the_sound_without_a_word(tmp_path, talking_video, c
 @pytest.mark.parametrize("suffix", [".mp4", ".webm"])
 def test_video_is_tagged_bt709_limited_and_decodes_to_its_colours(tmp_path, suffix):
     av = pytest.importorskip("av")
-    from vitrail._sequence import VideoWriter
+    from vitrail.cli._sequence import VideoWriter
 
     # Saturated colours: BT.601 and BT.709 matrices differ most there (by about 20 levels
     # of green for pure red), so an untagged or mistagged conversion shows.

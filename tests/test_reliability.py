@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 
 import vitrail
-from vitrail import ImageError, Params, Pattern, SiteError, _tiff16
-from vitrail._io import load_image, probe_image, read_image, write_image
-from vitrail.cli import main
+from vitrail import ImageError, Params, Pattern, SiteError
+from vitrail.cli import _tiff16, main
+from vitrail.cli._io import load_image, probe_image, read_image, write_image
 
 
 @pytest.fixture
@@ -356,7 +356,7 @@ def test_an_extra_output_that_cannot_be_written(tmp_path, photo, monkeypatch, fl
             raise OSError(28, "No space left on device", str(path))
         return real(path, data)
 
-    for module in ("vitrail._pattern", "vitrail._svg", "vitrail._io"):
+    for module in ("vitrail._pattern", "vitrail._svg", "vitrail.cli._io"):
         monkeypatch.setattr(f"{module}.write_atomic", full_disk)
     others = {"--svg": tmp_path / "m.svg"} if flag != "--svg" else {}
     argv = ["mosaic", str(photo), "-o", str(out), flag, str(extra), *FAST]
@@ -450,7 +450,7 @@ def test_a_job_that_cannot_fit_is_refused_naming_the_option(
 
 
 def test_the_estimate_grows_with_what_costs_memory():
-    from vitrail._budget import estimate
+    from vitrail.cli._budget import estimate
 
     base = estimate(2000, 2000, Params())
     assert estimate(2000, 2000, Params(output_scale=16)).bytes > 40e9  # the 53 GB
@@ -460,7 +460,7 @@ def test_the_estimate_grows_with_what_costs_memory():
 
 
 def test_a_long_job_gets_a_note_beforehand(tmp_path, photo, monkeypatch, capsys):
-    monkeypatch.setattr("vitrail._budget._SECONDS_PER_CELL", 10.0)  # as if cells were slow
+    monkeypatch.setattr("vitrail.cli._budget._SECONDS_PER_CELL", 10.0)  # as if cells were slow
 
     def stop(*a, **k):
         raise KeyboardInterrupt
@@ -526,7 +526,7 @@ def test_mixed_bit_depths_are_refused_before_work(tmp_path, frames, capsys):
 
 
 def test_workers_are_capped_by_the_cores(tmp_path, frames, capsys):
-    from vitrail._cli_animate import default_workers
+    from vitrail.cli.animate import default_workers
 
     many = default_workers() + 5
     out = tmp_path / "o"

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._pixels import ImageError
 from . import _janitor
 from ._defaults import DEFAULT_RATE
 from ._io import (
@@ -32,7 +33,6 @@ from ._io import (
     read_image,
     write_image,
 )
-from ._pixels import ImageError
 
 __all__ = [
     "DEFAULT_RATE",

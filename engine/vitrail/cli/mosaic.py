@@ -20,8 +20,25 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
-from . import _mosaic
+from .. import _mosaic
+from .._pattern import Pattern
+from .._pixels import ImageError
+from .._progress import Cancelled
+from .._render import check_glass_shows
+from .._schema import Params
 from ._budget import estimate
+from ._common import (
+    _OUT_OF_MEMORY,
+    CliError,
+    ProgressBar,
+    Terminated,
+    _given,
+    _reason,
+    check_memory,
+    format_times,
+    note_long_job,
+    say,
+)
 from ._io import (
     RASTER_SUFFIXES,
     ImageBytes,
@@ -33,23 +50,6 @@ from ._io import (
     probe_image,
     read_image,
     write_image,
-)
-from ._pattern import Pattern
-from ._pixels import ImageError
-from ._progress import Cancelled
-from ._render import check_glass_shows
-from ._schema import Params
-from .cli import (
-    _OUT_OF_MEMORY,
-    CliError,
-    ProgressBar,
-    Terminated,
-    _given,
-    _reason,
-    check_memory,
-    format_times,
-    note_long_job,
-    say,
 )
 
 __all__ = ["run_demo", "run_mosaic"]
@@ -434,7 +434,7 @@ def _to_stdout(fmt: str, pattern: Pattern, params: Params, image, icc: bytes | N
     """The mosaic as one file's bytes on standard output (no temporary file: a reader of
     a pipe takes the bytes as they come, and an error leaves the stream short)."""
     if fmt == "svg":
-        from . import _svg
+        from .. import _svg
 
         data = _svg.mosaic_svg(pattern, params).encode()
     else:
@@ -458,7 +458,7 @@ def _to_stdout(fmt: str, pattern: Pattern, params: Params, image, icc: bytes | N
 
 
 def _write_svg(path: Path, pattern: Pattern, params: Params, *, cutting: bool) -> None:
-    from . import _svg
+    from .. import _svg
 
     if cutting:
         _svg.save_cutting_pattern_svg(path, pattern, params)

@@ -70,7 +70,7 @@ def estimate(
     ``decoded_bytes`` is what the decoded input itself takes (the header tells it);
     ``cells`` overrides the count the parameters give (a site layout's).
     """
-    from ._lattice import cells_for_interval
+    from .._lattice import cells_for_interval
 
     pixels = int(width) * int(height)
     if cells is None:

@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .._pattern import write_atomic
+from .._pixels import ImageError
 from . import _tiff16
 from ._defaults import DEFAULT_MAX_MEGAPIXELS
-from ._pattern import write_atomic
-from ._pixels import ImageError
 
 __all__ = [
     "DEFAULT_MAX_MEGAPIXELS",

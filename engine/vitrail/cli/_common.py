@@ -1,21 +1,15 @@
-"""The ``vitrail`` command line: one more host of the engine.
-
-Every parameter option is generated from :data:`vitrail.SCHEMA`.  This module holds the
-parser, the progress display, the messages and the exit codes; it imports no numpy, so
-``vitrail --version`` and ``vitrail --help`` answer at once.  The commands' work lives in
-:mod:`vitrail._cli_mosaic` and :mod:`vitrail._cli_animate`, loaded when a command runs.
-"""
+"""What the command line's commands share: errors, messages, the progress display, the
+memory checks and the options every command takes.  No numpy here either."""
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import logging
 import math
-import signal
 import sys
 import time
 
+from .._schema import SCHEMA, Param
 from ._budget import (
     LONG_JOB_SECONDS,
     Budget,
@@ -24,11 +18,6 @@ from ._budget import (
     format_seconds,
 )
 from ._defaults import DEFAULT_MAX_MEGAPIXELS
-from ._progress import Cancelled
-from ._schema import SCHEMA, Param, ParamError
-from ._version import __version__
-
-__all__ = ["main", "build_parser"]
 
 log = logging.getLogger("vitrail")
 
@@ -250,7 +239,7 @@ def finite_positive(text: str) -> float:
 
 def check_memory(budget: Budget, max_memory: float | None, workers: int = 1) -> None:
     """Refuse a job whose estimated memory exceeds what is available, before it starts,
-    naming the option that brings it down (see :mod:`vitrail._budget`)."""
+    naming the option that brings it down (see :mod:`vitrail.cli._budget`)."""
     room = available_memory() if max_memory is None else int(max_memory * 1e9)
     if room is None:
         return
@@ -345,159 +334,3 @@ def add_output_options(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="say which backend runs, how many cells each image has and where the time went",
     )
-
-
-def _runs(module: str, function: str):
-    """``args.run`` of a command: its module is imported only when the command runs."""
-
-    def run(args: argparse.Namespace) -> int:
-        return getattr(importlib.import_module(f"{__package__}.{module}"), function)(args)
-
-    return run
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="vitrail",
-        description="Voronoi stained-glass mosaics of photographs (Dobashi et al.).",
-    )
-    parser.add_argument("--version", action="version", version=f"vitrail {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    m = sub.add_parser(
-        "mosaic",
-        help="make the mosaic of one image or of several",
-        description="Make the stained-glass mosaic of each input image.  Several inputs "
-        "are done in one process (much faster than one run each); every output is checked "
-        "before the first one starts, and the batch stops at the first input that fails, "
-        "saying which outputs were written.",
-    )
-    m.add_argument(
-        "inputs",
-        nargs="+",
-        metavar="IN",
-        help="image file (PNG, TIFF, JPEG, WebP, BMP; 8 or 16 bit), or - to read one image "
-        "from standard input",
-    )
-    m.add_argument(
-        "-o",
-        "--output",
-        required=True,
-        metavar="OUT",
-        help="output file; the type follows the suffix (.png .tif .jpg .webp .svg); - for "
-        "standard output (type from --format); for several inputs an existing folder, or a "
-        "name ending in /, or a template such as 'out/{stem}-glass.png' ({stem} {name} "
-        "{suffix} {index})",
-    )
-    m.add_argument(
-        "--format",
-        choices=("png", "tif", "jpg", "webp", "bmp", "svg"),
-        help="type of the output where no file suffix names it: -o - and output folders "
-        "[default png]",
-    )
-    m.add_argument(
-        "--density",
-        metavar="IMAGE",
-        help="grey image of the same size: cells are smaller where it is bright",
-    )
-    m.add_argument(
-        "--sites", metavar="JSON", help="start from this site layout (edited by hand) and refine it"
-    )
-    m.add_argument("--save-sites", metavar="JSON", help="also save the final site layout")
-    m.add_argument("--svg", metavar="SVG", help="also write the mosaic as SVG")
-    m.add_argument(
-        "--pattern",
-        metavar="SVG",
-        help="also write a numbered cutting pattern with a glass colour legend",
-    )
-    add_max_megapixels(m)
-    add_memory_option(m)
-    add_output_options(m)
-    add_schema_options(m, skip_groups=("animation",))
-    m.set_defaults(run=_runs("_cli_mosaic", "run_mosaic"))
-
-    d = sub.add_parser("demo", help="make the mosaic of a bundled sample photo")
-    d.add_argument(
-        "-o", "--output", metavar="OUT", default="vitrail-demo.png", help="[default %(default)s]"
-    )
-    add_output_options(d)
-    add_schema_options(d, skip_groups=("animation",))
-    d.set_defaults(run=_runs("_cli_mosaic", "run_demo"))
-
-    from . import _cli_animate  # imports this module, so it is loaded only now
-
-    _cli_animate.add_parser(sub)
-    return parser
-
-
-# --- running -----------------------------------------------------------------------------
-
-
-def _terminate_as_interrupt():
-    def handler(signum, frame):
-        raise Terminated
-
-    try:
-        return signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread: leave signals alone
-        return None
-
-
-def _user_errors() -> tuple[type[BaseException], ...]:
-    # Loaded here, not at the top: their modules import numpy (and a command that raised
-    # one has loaded them already).
-    from ._pattern import SiteError
-    from ._pixels import ImageError
-
-    return (ParamError, SiteError, ImageError, CliError)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Run the ``vitrail`` command; returns the exit status.
-
-    0: done; 1: it failed while running (a file could not be written, out of memory, a
-    worker died); 2: what was asked cannot work (a bad option, file or parameter: the
-    message says what to change); 130: interrupted (Ctrl-C, SIGTERM).
-    """
-    global _line_open
-    _line_open = False
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    args.argv = list(sys.argv[1:] if argv is None else argv)
-    undo_logging = _configure_logging(getattr(args, "verbose", False))
-    previous = _terminate_as_interrupt()
-    try:
-        return args.run(args)
-    except Cancelled:
-        say("vitrail: cancelled; nothing was written")
-        return 130
-    except Terminated:
-        say("vitrail: terminated; nothing was written")
-        return 130
-    except KeyboardInterrupt:
-        say("vitrail: interrupted; nothing was written")
-        return 130
-    except MemoryError:
-        say(f"vitrail: error: {_OUT_OF_MEMORY}; nothing was written")
-        return 1
-    except OSError as e:
-        say(f"vitrail: error: {_reason(e)}")
-        return 1
-    except Exception as e:
-        if not isinstance(e, _user_errors()):
-            raise
-        say(f"vitrail: error: {e}")
-        return 2
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
-        undo_logging()
-
-
-if __name__ == "__main__":  # pragma: no cover
-    # Run as ``python -m vitrail.cli``, this file is ``__main__``, and _cli_animate imports
-    # ``vitrail.cli`` a second time: its CliError would not be this one's.  So the package's
-    # own module runs the command.
-    from vitrail.cli import main as package_main
-
-    sys.exit(package_main())
