@@ -62,7 +62,7 @@ WHEEL_MUST_HOLD = (
     "vitrail/_version.py",
     "vitrail/py.typed",
     "vitrail/data/chelsea.png",
-    "vitrail/shaders/cones.glsl",
+    "vitrail/gl/shaders/cones.glsl",
 )
 FAST_TESTS = (
     "tests/test_packaging.py",

@@ -56,7 +56,7 @@ INSTALLERS = ("install.py", "install.sh", "install.ps1", "install.command", "REA
 #: tests/gimp/test_bundle.py runs jobs on what is left.
 ENGINE_LEFT_OUT = (
     "__main__.py", "cli.py", "_cli_animate.py", "_io.py", "_sequence.py", "_animate.py",
-    "_svg.py", "gl", "shaders", "data",
+    "_svg.py", "gl", "data",
 )  # fmt: skip
 PACKAGES = ("numpy", "scipy", "numba")
 #: The engine's own lower bounds (pyproject.toml), so pip never falls back to older sets.

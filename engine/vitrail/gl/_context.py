@@ -72,17 +72,22 @@ def create_context(*, share: Any = None) -> Any:
     return ctx
 
 
-def load_source(name: str) -> str:
-    """The text of ``shaders/<name>.glsl``, shipped with the package.
+def _shader_text(name: str) -> str:
+    # The shaders live beside the GL code that runs them (vitrail/gl/shaders/).
+    return (resources.files(__package__) / "shaders" / f"{name}.glsl").read_text()
 
-    A line ``#include "other"`` is replaced by ``shaders/other.glsl`` (one level deep).
+
+def load_source(name: str) -> str:
+    """The text of ``gl/shaders/<name>.glsl``, shipped with the package.
+
+    A line ``#include "other"`` is replaced by ``gl/shaders/other.glsl`` (one level deep).
     """
-    text = (resources.files("vitrail") / "shaders" / f"{name}.glsl").read_text()
+    text = _shader_text(name)
     lines = []
     for line in text.splitlines():
         m = _INCLUDE.match(line)
         if m:
-            lines.append((resources.files("vitrail") / "shaders" / f"{m[1]}.glsl").read_text())
+            lines.append(_shader_text(m[1]))
         else:
             lines.append(line)
     return "\n".join(lines)
