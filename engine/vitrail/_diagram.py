@@ -33,6 +33,8 @@ __all__ = [
     "BORDER_TOP",
     "Diagram",
     "clip_convex",
+    "edge_lines",
+    "polygon_slots",
     "voronoi_diagram",
 ]
 
@@ -94,16 +96,25 @@ class Diagram:
         """The polygon of every cell, in site order."""
         return [self.polygon(i) for i in range(len(self))]
 
+    def slots(self) -> tuple[np.ndarray, np.ndarray]:
+        """``valid`` and ``nxt`` of the padded polygons: see :func:`polygon_slots`."""
+        return polygon_slots(self.counts, self.vertices.shape[1])
+
+    def edge_ends(self) -> np.ndarray:
+        """``(N, V, 2) float64``: where edge t of each cell ends, vertex ``nxt[i, t]``.
+
+        Edge t runs from ``vertices[i, t]`` to ``edge_ends()[i, t]``; in the padding slots
+        the value is the first vertex, so mask with ``slots()[0]``.
+        """
+        _, nxt = self.slots()
+        return np.take_along_axis(self.vertices, nxt[..., None], axis=1)
+
     def areas(self) -> np.ndarray:
         """``(N,) float64`` area of every cell; they sum to W * H."""
         v = self.vertices
-        nxt = np.roll(v, -1, axis=1)
-        valid = np.arange(v.shape[1])[None, :] < self.counts[:, None]
+        valid, _ = self.slots()
+        nxt = self.edge_ends()
         cross = v[..., 0] * nxt[..., 1] - v[..., 1] * nxt[..., 0]
-        # The padding repeats the last vertex, so only the closing edge needs care.
-        last = self.counts - 1
-        rows = np.arange(len(v))
-        cross[rows, last] = v[rows, last, 0] * v[rows, 0, 1] - v[rows, last, 1] * v[rows, 0, 0]
         return 0.5 * np.where(valid, cross, 0.0).sum(axis=1)
 
     def neighbours(self) -> tuple[np.ndarray, np.ndarray]:
@@ -232,6 +243,40 @@ def _delaunay_neighbours(sites: np.ndarray) -> np.ndarray:
     return cand
 
 
+def polygon_slots(counts: np.ndarray, cap: int) -> tuple[np.ndarray, np.ndarray]:
+    """Which slots of padded polygons hold a vertex, and where each edge ends.
+
+    Polygons are stored as in :class:`Diagram`: polygon i has ``counts[i]`` vertices (0 for
+    an empty one) in the first slots of ``cap``.
+
+    Returns
+    -------
+    valid : (N, cap) bool
+        Slot t holds a vertex of polygon i (``t < counts[i]``).
+    nxt : (N, cap) int64
+        The slot of the vertex after slot t: t + 1, or 0 after the last vertex (and in
+        the padding), so edge t of polygon i runs from vertex t to vertex ``nxt[i, t]``.
+    """
+    t = np.arange(cap)[None, :]
+    return t < counts[:, None], np.where(t + 1 < counts[:, None], t + 1, 0)
+
+
+def edge_lines(vertices: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inward unit normals ``(N, V, 2)`` and offsets ``(N, V)`` of padded polygons' edges.
+
+    For positively oriented polygons (as in :class:`Diagram`, the inside on the left of
+    each edge), the signed distance of a point p from edge t of polygon i, positive
+    inside, is ``normal[i, t] . p - offset[i, t]``, in the units of ``vertices`` (the
+    renderers pass them in output pixels).  A zero-length edge gets a zero normal.
+    """
+    _, nxt = polygon_slots(counts, vertices.shape[1])
+    e = np.take_along_axis(vertices, nxt[..., None], axis=1) - vertices
+    length = np.hypot(e[..., 0], e[..., 1])
+    inward = np.stack([-e[..., 1], e[..., 0]], axis=2)
+    inward /= np.where(length > 0, length, 1.0)[..., None]
+    return inward, (inward * vertices).sum(axis=2)
+
+
 def clip_convex(
     vertices: np.ndarray,
     across: np.ndarray,
@@ -268,9 +313,7 @@ def clip_convex(
     lab = across[rows]
     cnt = counts[rows]
     m, cap = sub.shape[:2]
-    t = np.arange(cap)[None, :]
-    valid = t < cnt[:, None]
-    nxt = np.where(t + 1 < cnt[:, None], t + 1, 0)
+    valid, nxt = polygon_slots(cnt, cap)
     side = sub[..., 0] * normal[:, 0:1] + sub[..., 1] * normal[:, 1:2] - offset[:, None]
     inside = side <= _ON_LINE
     side_n = np.take_along_axis(side, nxt, axis=1)
@@ -322,8 +365,8 @@ def _widen(vertices: np.ndarray, counts: np.ndarray, width: int) -> np.ndarray:
 
 def _pad_last(vertices: np.ndarray, across: np.ndarray, counts: np.ndarray) -> None:
     """Fill the slots after each polygon's last vertex with that vertex, in place."""
-    cap = vertices.shape[1]
-    pad = np.arange(cap)[None, :] >= counts[:, None]
+    valid, _ = polygon_slots(counts, vertices.shape[1])
+    pad = ~valid
     if pad.any():
         last = vertices[np.arange(len(vertices)), np.maximum(counts - 1, 0)]
         r, c = np.nonzero(pad)
@@ -333,10 +376,7 @@ def _pad_last(vertices: np.ndarray, across: np.ndarray, counts: np.ndarray) -> N
 
 def _merge_close(vertices, across, counts):
     """Drop vertices that round-off put on top of the next one (zero-length edges)."""
-    cap = vertices.shape[1]
-    t = np.arange(cap)[None, :]
-    valid = t < counts[:, None]
-    nxt = np.where(t + 1 < counts[:, None], t + 1, 0)
+    valid, nxt = polygon_slots(counts, vertices.shape[1])
     step = np.take_along_axis(vertices, nxt[..., None], axis=1) - vertices
     # Dropping vertex t removes the zero-length edge t -> t + 1; edge t - 1 now ends where
     # vertex t + 1 is (the same point), so every other label stays right.
@@ -357,13 +397,10 @@ def _merge_close(vertices, across, counts):
 
 def _shared_edges(vertices, across, counts):
     """Each edge between two cells once, (i < j), with its end points."""
-    cap = vertices.shape[1]
-    t = np.arange(cap)[None, :]
-    valid = t < counts[:, None]
+    valid, nxt = polygon_slots(counts, vertices.shape[1])
     i, s = np.nonzero(valid & (across >= 0))
     j = across[i, s]
-    nxt = np.where(s + 1 < counts[i], s + 1, 0)
-    a, b = vertices[i, s], vertices[i, nxt]
+    a, b = vertices[i, s], vertices[i, nxt[i, s]]
     # Normally both cells list the edge; take it from the lower index, or from the other
     # cell if round-off merged it away on one side only.
     lo = np.minimum(i, j)

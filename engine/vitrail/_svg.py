@@ -237,13 +237,8 @@ def _kmeans_pp(x: np.ndarray, weights: np.ndarray, k: int, rng: np.random.Genera
 def _centroids(diagram: Diagram) -> tuple[np.ndarray, np.ndarray]:
     """Centroid ``(N, 2)`` and inradius estimate 2 * area / perimeter ``(N,)`` of the cells."""
     v = diagram.vertices
-    nxt = np.roll(v, -1, axis=1)
-    cap = v.shape[1]
-    t = np.arange(cap)[None, :]
-    rows = np.arange(len(v))
-    last = diagram.counts - 1
-    nxt[rows, last] = v[rows, 0]
-    valid = t < diagram.counts[:, None]
+    valid, _ = diagram.slots()
+    nxt = diagram.edge_ends()
     cross = np.where(valid, v[..., 0] * nxt[..., 1] - nxt[..., 0] * v[..., 1], 0.0)
     area = 0.5 * cross.sum(axis=1)
     cx = ((v[..., 0] + nxt[..., 0]) * cross).sum(axis=1) / (6 * area)
