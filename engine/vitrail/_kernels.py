@@ -628,7 +628,7 @@ def lead_blend(start, length, pcell, prow, w_out, counts, nx, ny, cc, half, lead
     output row ``prow[k]``.  A pixel's coverage is the largest over the cell's edges of the
     overlap of its one-pixel box with the band of half-width ``half`` along the edge
     (normal ``nx, ny``, offset ``cc``), clipped to [0, 1]; in float32 with the very
-    operations of :meth:`vitrail._render._Frame._draw_lead`, so both give the same pixels.
+    operations of :func:`vitrail._lead.draw_lead`, so both give the same pixels.
     """
     channels = glass.shape[1]
     cap = nx.shape[1]

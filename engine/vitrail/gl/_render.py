@@ -4,27 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._diagram import voronoi_diagram
+from .._diagram import edge_lines, voronoi_diagram
+from .._lead import half_widths
 from .._pattern import Pattern
-from .._render import _corner_noise, _half_widths, lead_color_value, output_shape
+from .._render import glass_corners, lead_color_value, output_shape
 from .._schema import Params
 from ._context import Resources
 from ._device import Device, device
 
 __all__ = ["render_mosaic"]
-
-
-def _edge_lines(v: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Inward unit normals (N, V, 2) and offsets (N, V) of the cell edges (output px)."""
-    cap = v.shape[1]
-    t = np.arange(cap)[None, :]
-    nxt = np.where(t + 1 < counts[:, None], t + 1, 0)
-    e = np.take_along_axis(v, nxt[..., None], axis=1) - v
-    length = np.hypot(e[..., 0], e[..., 1])
-    inward = (
-        np.stack([-e[..., 1], e[..., 0]], axis=2) / np.where(length > 0, length, 1.0)[..., None]
-    )
-    return inward, (inward * v).sum(axis=2)
 
 
 def render_mosaic(
@@ -60,13 +48,14 @@ def render_mosaic(
     colors = pattern.colors.astype(np.float64)
     n, cap = d.counts.shape[0], d.vertices.shape[1]
     c = colors.shape[1]
-    corner = np.broadcast_to(colors[:, None, :], (n, cap, c))
-    if p.glass_variation > 0:
-        noise = _corner_noise(d, pattern.ids, p.seed)
-        corner = np.clip(colors[:, None, :] + p.glass_variation * noise[..., None], 0.0, 1.0)
+    corner = glass_corners(d, pattern, p, colors)
+    if corner is None:  # flat glass: every corner has its cell's colour
+        corner = np.broadcast_to(colors[:, None, :], (n, cap, c))
+    # Unlike the CPU raster, no vertex is snapped to a row of pixel centres: the GPU
+    # anti-aliases cell edges instead of settling them by the tie rule.
     v = d.vertices * np.array([sx, sy])
-    half = _half_widths(d, colors, p, mean_scale)
-    inward, offset = _edge_lines(v, d.counts)
+    half = half_widths(d, colors, p, mean_scale)
+    inward, offset = edge_lines(v, d.counts)
     corners = np.zeros((n, cap, 4), np.float32)
     corners[..., :c] = corner
     edges = np.concatenate([inward, offset[..., None], half[..., None]], axis=2)
