@@ -1,4 +1,21 @@
-"""Compiled inner loops of the optimiser (numba), where a pixel-by-pixel loop beats numpy.
+"""Compiled inner loops (numba), where a pixel-by-pixel loop beats numpy.
+
+They serve five modules: :mod:`vitrail._voronoi` (``nearest_labels``),
+:mod:`vitrail._energy` (``cell_sums``), :mod:`vitrail._optimize` (``local_sweep``,
+``estimate_moves``, ``greedy_colouring``), :mod:`vitrail._relocate` (``second_nearest``,
+``insertion_sums``, ``cell_candidates``) and :mod:`vitrail._lead` (``lead_blend``).  Each
+of those keeps its numpy code and asks :data:`AVAILABLE` which to run.  They stay in one
+module rather than beside the modules they serve, on purpose:
+
+* one place chooses compiled or numpy (numba present, new enough, ``VITRAIL_NUMBA`` not
+  0): the tests switch every kernel off at once with ``monkeypatch.setattr(_kernels,
+  "AVAILABLE", False)``, and hosts report that one flag (the GIMP installer, the engine
+  process);
+* numba is imported, and its on-disk cache (``cache=True``: ``*.nbi``/``*.nbc`` files in
+  ``__pycache__``, left out of the sdist) is looked up, from one source file, only when
+  the first module that needs a kernel is imported;
+* compiled functions share compiled helpers (:class:`Grid`, used by ``nearest_labels``
+  and ``local_sweep``; ``_energy_of``), which numba can only call as compiled functions.
 
 The local step (section 4.3) is the paper's method taken literally: one site at a time,
 the exact change of E_color of each of its 8 moves, the best one applied before the next
