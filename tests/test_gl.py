@@ -250,15 +250,15 @@ def test_cli_has_backend_option(capsys):
 
 def _distance_to_edges(pattern, params, scale):
     """Per output pixel, how far its centre is from a cell edge or a lead band's edge."""
-    from vitrail._diagram import voronoi_diagram
-    from vitrail._render import _half_widths, output_shape, render_labels
-    from vitrail.gl._render import _edge_lines
+    from vitrail._diagram import edge_lines, voronoi_diagram
+    from vitrail._lead import half_widths
+    from vitrail._render import output_shape, render_labels
 
     d = voronoi_diagram(pattern.centres, pattern.shape)
     h_out, w_out = output_shape(pattern.shape, scale)
     sx, sy = w_out / pattern.shape[1], h_out / pattern.shape[0]
-    inward, offset = _edge_lines(d.vertices * np.array([sx, sy]), d.counts)
-    half = _half_widths(d, pattern.colors.astype(np.float64), params, np.sqrt(sx * sy))
+    inward, offset = edge_lines(d.vertices * np.array([sx, sy]), d.counts)
+    half = half_widths(d, pattern.colors.astype(np.float64), params, np.sqrt(sx * sy))
     cell = render_labels(pattern, scale, diagram=d).reshape(-1)
     yy, xx = np.mgrid[0:h_out, 0:w_out]
     p = np.stack([xx.reshape(-1) + 0.5, yy.reshape(-1) + 0.5], axis=1)
