@@ -9,7 +9,7 @@ import vitrail
 from vitrail._diagram import voronoi_diagram
 from vitrail._lattice import hex_lattice_sites
 from vitrail._render import lead_color_value, render_labels, render_mosaic
-from vitrail._schema import color_to_rgb
+from vitrail.schema import color_to_rgb
 
 NO_EFFECTS = dict(lead_width=0.0, lead_contrast=0.0, glass_variation=0.0)
 BLACK_LEAD = dict(lead_color="#000000", glass_variation=0.0, border_lead=False)

@@ -13,12 +13,14 @@ The public API is small:
 >>> out = vitrail.stained_glass(image, params)         # both at once
 
 This package never imports a host API (GIMP's ``gi`` or Blender's ``bpy``); hosts call it
-and it calls back only through the ``progress`` callback it is given.
+and it calls back only through the ``progress`` callback it is given.  What a host may rely
+on (names, pixels, progress stages, output modes, errors) is written down in one place,
+:mod:`vitrail.contract`; the parameter schema is :mod:`vitrail.schema`.
 
 Importing the package is cheap and needs only the standard library: each public name is
 loaded from its module on first use (PEP 562).  So a host can read the parameter schema
-(``vitrail.SCHEMA``) or talk to an engine process (:mod:`vitrail.process`) from a Python
-that has no numpy at all.
+(``vitrail.SCHEMA``, :mod:`vitrail.schema`) or talk to an engine process
+(:mod:`vitrail.process`) from a Python that has no numpy at all.
 """
 
 from __future__ import annotations
@@ -46,14 +48,17 @@ _EXPORTS = {
     "SiteError": "_pattern",
     "ImageError": "_pixels",
     "Cancelled": "_progress",
-    "SCHEMA": "_schema",
-    "Choice": "_schema",
-    "Param": "_schema",
-    "ParamError": "_schema",
-    "Params": "_schema",
-    "PRESETS": "_schema",
-    "Preset": "_schema",
-    "scaled_params": "_schema",
+    "OUTPUT_MODES": "contract",
+    "STAGES": "contract",
+    "ProgressCallback": "contract",
+    "SCHEMA": "schema",
+    "Choice": "schema",
+    "Param": "schema",
+    "ParamError": "schema",
+    "Params": "schema",
+    "PRESETS": "schema",
+    "Preset": "schema",
+    "scaled_params": "schema",
     "cutting_pattern_svg": "_svg",
     "mosaic_svg": "_svg",
     "save_cutting_pattern_svg": "_svg",
@@ -61,8 +66,10 @@ _EXPORTS = {
 }
 
 __all__ = [
+    "OUTPUT_MODES",
     "PRESETS",
     "SCHEMA",
+    "STAGES",
     "Animator",
     "Cancelled",
     "Choice",
@@ -75,6 +82,7 @@ __all__ = [
     "Params",
     "Pattern",
     "Preset",
+    "ProgressCallback",
     "SiteError",
     "animate",
     "cutting_pattern_svg",
@@ -98,7 +106,8 @@ if TYPE_CHECKING:  # type checkers and IDEs see the names as if imported eagerly
     from ._pattern import Pattern, SiteError
     from ._pixels import ImageError
     from ._progress import Cancelled
-    from ._schema import (
+    from .contract import OUTPUT_MODES, STAGES, ProgressCallback
+    from .schema import (
         PRESETS,
         SCHEMA,
         Choice,

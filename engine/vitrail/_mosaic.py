@@ -13,7 +13,7 @@ from ._pattern import Pattern
 from ._pixels import ImageError, from_working, to_working
 from ._progress import ProgressCallback, Reporter
 from ._render import check_glass_shows, render_mosaic
-from ._schema import ParamError, Params
+from .schema import ParamError, Params
 from ._voronoi import CpuBackend
 
 __all__ = ["optimize", "refine", "render", "stained_glass", "flat_image"]
@@ -143,6 +143,7 @@ def render(
     params: Params | None = None,
     *,
     like: np.ndarray | None = None,
+    progress: ProgressCallback | None = None,
     **overrides,
 ) -> np.ndarray:
     """Render the mosaic of ``pattern`` with lead lines and glass (section 5).
@@ -151,11 +152,23 @@ def render(
     ``border_lead``, ``glass_variation``, ``seed``) and the size (``output_scale`` times
     the input's) come from ``params``, default ``pattern.params``, and ``overrides``.
 
+    ``progress(stage, fraction)`` gets stage ``"drawing glass and lead"`` at 0 before the
+    drawing and at 1 after it; returning False raises :class:`Cancelled` (before drawing,
+    or, at 1, instead of returning the picture).
+
     Returns float32 ``(H_out, W_out, C[+1])`` in [0, 1], or, when ``like`` (the input image)
     is given, an array in ``like``'s dtype and channel layout.
     """
     p = _params(params if params is not None else pattern.params, overrides)
     check_glass_shows(pattern.shape, p)
+    report = Reporter(progress)
+    report("drawing glass and lead", 0.0)
+    out = _render(pattern, p, like)
+    report("drawing glass and lead", 1.0)
+    return out
+
+
+def _render(pattern: Pattern, p: Params, like: np.ndarray | None) -> np.ndarray:
     if p.backend == "gl":  # effects on the GPU; auto keeps the CPU's exact seams
         gl = _gl()
         if gl is None:
@@ -182,4 +195,4 @@ def stained_glass(
     p = _params(params, overrides)
     check_glass_shows(np.shape(image)[:2], p)  # before the work, not after it
     pattern = optimize(image, p, density=density, progress=progress)
-    return render(pattern, p, like=image)
+    return render(pattern, p, like=image, progress=progress)

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from ._schema import ParamError, Params
+from .schema import ParamError, Params
 
 __all__ = ["Pattern", "SiteError", "write_atomic"]
 
@@ -172,6 +172,87 @@ class Pattern:
             alpha=None if self.alpha is None else self.alpha[keep],
             energy=float("nan"),
         )
+
+    def edited(self, *, moves=(), adds=(), deletes=()) -> Pattern:
+        """A copy with many edits made at once (section 4.4): what a host's editor collects.
+
+        Parameters
+        ----------
+        moves : iterable of (site_id, x, y)
+            Sites to put at new pixels.
+        adds : iterable of (x, y)
+            New sites; they get the IDs after the largest, in this order, and start black
+            (and opaque): :func:`vitrail.refine` gives them their colour.
+        deletes : iterable of site_id
+            Sites to remove.
+
+        Unlike a chain of :meth:`moved`, :meth:`added` and :meth:`deleted` (each copies
+        every site), this costs one copy however many edits there are, and the edits count
+        together: two sites may swap pixels, and a site may move onto a pixel a deleted site
+        left.  The result must still hold one site per pixel.  Re-run :func:`vitrail.refine`
+        after.
+
+        Raises
+        ------
+        SiteError
+            An ID that is not a site, a site moved twice or both moved and deleted, a pixel
+            outside the image, two sites on one pixel, or no site left.
+
+        Examples
+        --------
+        >>> import numpy as np, vitrail
+        >>> p = vitrail.Pattern((8, 8), [1, 2, 3], [[1, 1], [5, 5], [2, 6]],
+        ...                     np.zeros((3, 3)), None, vitrail.Params())
+        >>> q = p.edited(moves=[(1, 5, 5), (2, 1, 1)], adds=[(7, 0)], deletes=[3])
+        >>> q.ids.tolist(), q.xy.tolist()
+        ([1, 2, 4], [[5, 5], [1, 1], [7, 0]])
+        """
+        h, w = self.shape
+        xy = self.xy.copy()
+        keep = np.ones(len(self.ids), bool)
+        move = np.asarray(list(moves), np.int64).reshape(-1, 3)
+        gone = np.asarray(list(deletes), np.int64).reshape(-1)
+        add = np.asarray(list(adds), np.int64).reshape(-1, 2)
+        moved = self._indices(move[:, 0], "moved")
+        deleted = self._indices(gone, "deleted")
+        if len(np.intersect1d(moved, deleted)):
+            both = int(self.ids[np.intersect1d(moved, deleted)[0]])
+            raise SiteError(f"site {both} is both moved and deleted; do one or the other")
+        for pixels in (move[:, 1:], add):
+            outside = (pixels[:, 0] < 0) | (pixels[:, 0] >= w) | (pixels[:, 1] < 0)
+            outside |= pixels[:, 1] >= h
+            if outside.any():
+                x, y = (int(v) for v in pixels[np.argmax(outside)])
+                raise SiteError(f"pixel ({x}, {y}) is outside the {w}x{h} image")
+        xy[moved] = move[:, 1:]
+        keep[deleted] = False
+        if not keep.any() and not len(add):
+            raise SiteError("the edits delete every site; keep or add at least one")
+        new_ids = int(self.ids[-1]) + 1 + np.arange(len(add), dtype=np.int64)
+        pad = np.zeros((len(add),) + self.colors.shape[1:], np.float32)
+        alpha = None
+        if self.alpha is not None:
+            alpha = np.r_[self.alpha[keep], np.ones(len(add), np.float32)]
+        return replace(
+            self,
+            ids=np.r_[self.ids[keep], new_ids],
+            xy=np.vstack([xy[keep], add]),
+            colors=np.vstack([self.colors[keep], pad]),
+            alpha=alpha,
+            energy=float("nan"),
+        )
+
+    def _indices(self, site_ids: np.ndarray, what: str) -> np.ndarray:
+        """The indices of ``site_ids``, each a site, none twice."""
+        i = np.searchsorted(self.ids, site_ids)
+        bad = (i >= len(self.ids)) | (self.ids[np.minimum(i, len(self.ids) - 1)] != site_ids)
+        if bad.any():
+            raise SiteError(f"there is no site with id {int(site_ids[np.argmax(bad)])}")
+        unique, counts = np.unique(i, return_counts=True)
+        if (counts > 1).any():
+            twice = int(self.ids[unique[np.argmax(counts > 1)]])
+            raise SiteError(f"site {twice} is {what} twice; give each site once")
+        return i
 
     # --- files ----------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:

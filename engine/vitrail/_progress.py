@@ -1,13 +1,11 @@
-"""Progress reporting and cancellation: the one way the engine calls back into a host."""
+"""Progress reporting and cancellation: the one way the engine calls back into a host
+(:mod:`vitrail.contract`)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from .contract import ProgressCallback
 
 __all__ = ["Cancelled", "ProgressCallback", "Reporter"]
-
-#: ``progress(stage, fraction)``; return ``False`` to cancel the run.
-ProgressCallback = Callable[[str, float], "bool | None"]
 
 
 class Cancelled(Exception):

@@ -1,5 +1,9 @@
 """The engine in a process of its own: the host contract across a process boundary.
 
+This carries exactly the in-process host contract of :mod:`vitrail.contract` (the same
+parameters, pixels, site layouts and edits, progress stages and errors) over two pipes, so
+a host has one code path whichever side the engine is on.
+
 A host whose Python cannot load numpy, scipy or numba (GIMP's MSYS2 Python on Windows, a
 Flatpak without them) still runs the very same engine: it starts a Python that has them
 and talks to it through two pipes.  The host side of this module needs only the standard
@@ -21,10 +25,14 @@ host has one code path whichever side the engine is on.
 - **Parameters** are ``Params.to_dict()`` keywords (schema names and JSON values); missing
   ones take the schema's default.  ``None`` in a refine job means "the layout's own".
 - **Sites** are the JSON site layout of ``Pattern.to_dict()`` (format ``vitrail-sites``).
+  ``edits`` (``{"moves": [[id, x, y], ...], "adds": [[x, y], ...], "deletes": [id, ...]}``)
+  are a host editor's changes to that layout, applied by the engine with
+  :meth:`vitrail.Pattern.edited` before the job runs (GIMP's sites path sends them).
   ``save_sites`` names a file the engine also writes the result's layout to, atomically,
   once the mosaic is made.
 - **Progress** is ``(stage, fraction)`` exactly as the in-process ``progress`` callback gets
-  it; the host's callback returning ``False`` cancels.
+  it (``stage`` one of :data:`vitrail.STAGES`); the host's callback returning ``False``
+  cancels.
 - **Errors** carry a ``kind``: ``ParamError``, ``ImageError`` and ``SiteError`` (what the
   user gave cannot work: say the message as it is), ``Cancelled``, ``MemoryError``,
   ``SaveError`` (a file the job writes could not be written), ``EngineStopped`` (the
@@ -40,13 +48,14 @@ host -> engine::
 
     {"op": "run", "contract": 1, "task": "mosaic" | "refine", "params": {...} | null,
      "image": {"shape": [H, W, C], "format": "f32" | "u8"}, "density": {"shape": [H, W]} | null,
-     "sites": {...} | null, "save_sites": "path" | null,
+     "sites": {...} | null, "edits": {"moves": [...], "adds": [...], "deletes": [...]} | null,
+     "save_sites": "path" | null,
      "payloads": [image bytes, density bytes]}
     {"op": "cancel"}                      (while a job runs; the job ends with Cancelled)
 
 engine -> host::
 
-    {"event": "ready", "contract": 1, "engine": "0.1.0", "python": "3.13.5", "numba": true}
+    {"event": "ready", "contract": 2, "engine": "0.1.0", "python": "3.13.5", "numba": true}
     {"event": "progress", "stage": "global step", "fraction": 0.4}
     {"event": "result", "image": {"shape": [H', W', C], "format": ...}, "sites": {...},
      "payloads": [n]}
@@ -67,9 +76,11 @@ import queue
 import subprocess
 import sys
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import IO, Any
+
+from .contract import ProgressCallback
 
 __all__ = [
     "CONTRACT",
@@ -84,13 +95,13 @@ __all__ = [
     "write_frame",
 ]
 
-#: Version of the contract; both sides refuse another.
-CONTRACT = 1
+#: Version of the contract; both sides refuse another.  2: refine jobs carry ``edits``.
+CONTRACT = 2
 #: Error kinds that mean "what the user gave cannot work", not a failure of the engine.
 USER_ERRORS = ("ParamError", "ImageError", "SiteError")
 _ERROR_KINDS = (*USER_ERRORS, "Cancelled", "MemoryError", "SaveError")
 
-Progress = Callable[[str, float], "bool | None"]
+Progress = ProgressCallback  # the contract's callback, under its old name here
 
 
 class SaveError(Exception):
@@ -115,6 +126,7 @@ class Job:
     params: dict[str, Any] | None = None
     density: bytes | bytearray | memoryview | None = None
     sites: dict[str, Any] | None = None
+    edits: dict[str, list] | None = None  # moves, adds, deletes: see Pattern.edited
     save_sites: str | None = None  # also write the result's layout there (atomically)
     format: str = "f32"  # or "u8": image, density and result as bytes 0..255
 
@@ -128,6 +140,7 @@ class Job:
             "image": {"shape": list(self.shape), "format": self.format},
             "density": None if self.density is None else {"shape": [h, w]},
             "sites": self.sites,
+            "edits": self.edits,
             "save_sites": self.save_sites,
         }
 
@@ -217,8 +230,7 @@ def run_job(job: Job, progress: Progress | None = None) -> Result:
 
     from ._mosaic import optimize, refine, render
     from ._pattern import Pattern, SiteError
-    from ._progress import Reporter
-    from ._schema import Params
+    from .schema import Params
 
     image = _pixels(job.image, job.shape, "image", job.format)
     density = None
@@ -227,6 +239,8 @@ def run_job(job: Job, progress: Progress | None = None) -> Result:
     pattern = None
     if job.sites is not None:
         pattern = Pattern.from_dict(job.sites)
+        if job.edits:
+            pattern = _edited(pattern, job.edits)
         if tuple(pattern.shape) != image.shape[:2]:
             raise SiteError(
                 f"the site layout was made for {pattern.shape[1]}x{pattern.shape[0]} pixels "
@@ -244,10 +258,7 @@ def run_job(job: Job, progress: Progress | None = None) -> Result:
         pattern = refine(image, pattern, params, progress=progress)
     else:
         raise ValueError(f"unknown task {job.task!r}; expected 'mosaic' or 'refine'")
-    report = Reporter(progress)
-    report("drawing glass and lead", 0.0)
-    mosaic = np.ascontiguousarray(render(pattern, params, like=image), np.float32)
-    report("drawing glass and lead", 1.0)
+    mosaic = np.ascontiguousarray(render(pattern, params, like=image, progress=progress), np.float32)
     if job.save_sites:
         try:
             pattern.save(job.save_sites)
@@ -257,6 +268,20 @@ def run_job(job: Job, progress: Progress | None = None) -> Result:
     if job.format == "u8":
         mosaic = np.rint(np.clip(mosaic, 0.0, 1.0) * 255.0).astype(np.uint8)
     return Result(mosaic.tobytes(), tuple(int(n) for n in shape), pattern.to_dict(), job.format)
+
+
+def _edited(pattern, edits: dict[str, Any]):
+    """``pattern`` with a host's ``edits`` (``moves``, ``adds``, ``deletes``) applied."""
+    from ._pattern import SiteError
+
+    if not isinstance(edits, dict) or set(edits) - {"moves", "adds", "deletes"}:
+        raise SiteError(f"edits must be an object of moves, adds and deletes, not {edits!r}")
+    try:
+        return pattern.edited(**{k: v or () for k, v in edits.items()})
+    except (TypeError, ValueError) as e:
+        if isinstance(e, SiteError):
+            raise
+        raise SiteError(f"the site edits are not lists of whole numbers: {e}") from None
 
 
 def as_engine_error(error: Exception) -> EngineError:
@@ -377,6 +402,7 @@ def _serve_job(header, payloads, cancel: threading.Event, stdout) -> tuple[dict,
             params=header.get("params"),
             density=payloads[1] if header.get("density") else None,
             sites=header.get("sites"),
+            edits=header.get("edits"),
             save_sites=header.get("save_sites"),
             format=header["image"].get("format", "f32"),
         )

@@ -243,7 +243,7 @@ def run_refine(procedure, run_mode, image, drawables, config, data):
             raise regions.CallingError(_("Select the one layer whose sites you refine."))
         drawable = drawables[0]
         dx, dy = pixels.drawable_offsets(drawable)
-        old_path, edits = None, None
+        old_path, edits, summary = None, None, None
         if options["load_sites"]:
             layout = regions.load_sites(options["load_sites"])
             shape = regions.layout_shape(layout, options["load_sites"])
@@ -271,7 +271,7 @@ def run_refine(procedure, run_mode, image, drawables, config, data):
             region = regions.Region(drawable, box)
             stroke_ids, strokes = results.strokes(image, old_path)
             try:
-                layout, edits = sites_path.edited_layout(layout, record, stroke_ids, strokes)
+                edits, summary = sites_path.path_edits(layout, record, stroke_ids, strokes)
             except ValueError as e:
                 raise regions.CallingError(str(e)) from None
         if (region.box.height, region.box.width) != shape:
@@ -303,7 +303,14 @@ def run_refine(procedure, run_mode, image, drawables, config, data):
 
     def job():
         source, source_shape = pixels.read(drawable, region.box)
-        return Job("refine", source, source_shape, sites=layout, save_sites=options["save_sites"])
+        return Job(
+            "refine",
+            source,
+            source_shape,
+            sites=layout,
+            edits=edits,
+            save_sites=options["save_sites"],
+        )
 
     Gimp.progress_init(title)
     try:
@@ -320,9 +327,9 @@ def run_refine(procedure, run_mode, image, drawables, config, data):
                 )
         finally:
             image.undo_group_end()
-        if edits is not None:
+        if summary is not None:
             count = len(refined.sites["sites"])
-            print(f"{BINARY}: refined {count} sites ({edits})", file=sys.stderr)
+            print(f"{BINARY}: refined {count} sites ({summary})", file=sys.stderr)
     except Exception as e:
         return _failure(procedure, e, _("Refining the stained glass"))
     finally:

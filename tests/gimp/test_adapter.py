@@ -1,6 +1,7 @@
 """The host-free half of the GIMP plug-in: arguments from the schema, sites as path data,
 the user's path edits, and where the engine runs.  No GIMP needed; runs in make test."""
 
+import json
 import os
 import subprocess
 import sys
@@ -69,10 +70,11 @@ def _pattern(xy, shape=(20, 30)):
 
 
 def _edited(pattern, record, stroke_ids, strokes):
-    """``sites_path.edited_layout`` on ``pattern``'s layout, loaded back as a Pattern: what
-    the engine gets."""
-    layout, edits = sites_path.edited_layout(pattern.to_dict(), record, stroke_ids, strokes)
-    return vitrail.Pattern.from_dict(layout), edits
+    """``sites_path.path_edits`` of ``pattern``'s layout, applied as the engine applies a
+    refine job's edits (``vitrail.process``: ``Pattern.edited``)."""
+    edits, summary = sites_path.path_edits(pattern.to_dict(), record, stroke_ids, strokes)
+    layout = json.loads(json.dumps(pattern.to_dict()))  # as it crosses the pipe
+    return vitrail.Pattern.from_dict(layout).edited(**json.loads(json.dumps(edits))), summary
 
 
 def _path_of(pattern, origin):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 
-from .._schema import ParamError
+from ..schema import ParamError
 from .._voronoi import CpuBackend
 from ._context import GlUnavailable
 

@@ -11,7 +11,8 @@ and re-runs the local step.  This module holds the host-free half of that round 
   call again; reading 30,000 strokes one by one took 7.7 s).
 - :class:`SitesRecord` is what the plug-in stores on the path (a parasite): the layout, the
   region it covers and which stroke holds which site, so edits keep site IDs.
-- :func:`edited_layout` turns the strokes as they are now into the edited site layout.
+- :func:`path_edits` lists what changed between the recorded sites and the strokes as they
+  are now (moves, adds, deletes); the engine applies them (``vitrail.Pattern.edited``).
 
 Coordinates: a site at pixel (x, y) of the processed region sits at the pixel centre
 (x + 0.5, y + 0.5) (``Pattern.centres``); on the path it is shifted by the region's
@@ -30,7 +31,7 @@ from dataclasses import dataclass
 
 from .i18n import _
 
-__all__ = ["SitesRecord", "edited_layout", "parse_svg_paths", "sites_svg"]
+__all__ = ["Edits", "SitesRecord", "parse_svg_paths", "path_edits", "sites_svg"]
 
 RECORD_FORMAT = "vitrail-gimp-sites-path"
 RECORD_VERSION = 1
@@ -182,21 +183,21 @@ class Edits:
         return text
 
 
-def edited_layout(layout: dict, record: SitesRecord, stroke_ids, strokes):
-    """The site layout after the user's edits, and an :class:`Edits` summary.
+def path_edits(layout: dict, record: SitesRecord, stroke_ids, strokes):
+    """The user's edits of the sites on the path, and an :class:`Edits` summary.
 
     ``layout`` is a site layout (``Pattern.to_dict()``: sites in ID order), ``stroke_ids[i]``
     the ID of the stroke whose anchors are ``strokes[i]``, both in the path's order.  A
     recorded stroke keeps its site: the anchor nearest the site's old position is the site
     (moved when its pixel changed); its other anchors are new sites.  Strokes GIMP does not
     know are new sites; recorded strokes that are gone, or whose site was dragged out of the
-    region, are deleted sites.  New sites get IDs after the largest, start black and opaque
-    (the local step gives them their colour) and the layout's energy is unknown again.
+    region, are deleted sites.  Where two would share a pixel, the kept site (in ID order)
+    wins, then the new one first on the path; the others are ignored.
 
-    Plain data in and out (the engine checks the layout when it loads it), so this runs in
-    a GIMP whose Python has no numpy.  The layout is rebuilt in one go rather than through
-    ``Pattern.moved/added/deleted``, which copy every site for each edit (quadratic for
-    thousands of edits) and refuse a swap of two sites done as two moves.
+    The edits are ``{"moves": [[id, x, y], ...], "adds": [[x, y], ...], "deletes": [id, ...]}``,
+    plain data: the refine job carries them with the layout, and the engine applies them
+    with ``vitrail.Pattern.edited`` (new sites get IDs after the largest and their colour
+    from the local step).  So this runs in a GIMP whose Python has no numpy.
     """
     h, w = int(layout["height"]), int(layout["width"])
     sites = layout["sites"]
@@ -250,18 +251,13 @@ def edited_layout(layout: dict, record: SitesRecord, stroke_ids, strokes):
     if not keep_index and not added:
         raise ValueError(_("the path has no anchors inside the mosaic's region; nothing to refine"))
 
-    moved = sum((sites[i]["x"], sites[i]["y"]) != kept[i] for i in keep_index)
-    edited_sites = [dict(sites[i], x=kept[i][0], y=kept[i][1]) for i in keep_index]
-    first_new = max(int(s["id"]) for s in sites) + 1 if sites else 1
-    channels = len(sites[0]["color"]) if sites else 3
-    with_alpha = bool(sites) and "alpha" in sites[0]
-    for k, (x, y) in enumerate(added):
-        site = {"id": first_new + k, "x": x, "y": y, "color": [0.0] * channels}
-        if with_alpha:
-            site["alpha"] = 1.0
-        edited_sites.append(site)
-    edited = dict(layout, sites=edited_sites, energy=None)
-    edits = Edits(
-        moved=moved, added=len(added), deleted=len(sites) - len(keep_index), ignored=ignored
-    )
-    return edited, edits
+    moves = [
+        [int(sites[i]["id"]), *kept[i]]
+        for i in keep_index
+        if (sites[i]["x"], sites[i]["y"]) != kept[i]
+    ]
+    kept_set = set(keep_index)
+    deletes = [int(s["id"]) for i, s in enumerate(sites) if i not in kept_set]
+    edits = {"moves": moves, "adds": [list(p) for p in added], "deletes": deletes}
+    summary = Edits(moved=len(moves), added=len(added), deleted=len(deletes), ignored=ignored)
+    return edits, summary
