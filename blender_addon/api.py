@@ -7,14 +7,14 @@ between, possibly in another thread), because the engine must not touch ``bpy``.
 
 import hashlib
 from collections import OrderedDict
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import bpy
 import numpy as np
 
 from . import pixels
-from .vitrail import Params
+from .vitrail import Params, ProgressCallback
 from .vitrail import stained_glass as engine_stained_glass
 
 __all__ = ["Job", "output_name", "prepare", "run", "stained_glass", "store", "to_params"]
@@ -90,7 +90,7 @@ def prepare(image, params: Params, *, replace_source: bool = False, density=None
     return Job(image.name, uid, array, encoding, params, replace_source, density_array)
 
 
-def run(job: Job, progress: Callable[[str, float], bool | None] | None = None) -> np.ndarray:
+def run(job: Job, progress: ProgressCallback | None = None) -> np.ndarray:
     """The engine's mosaic of the job's pixels; touches no ``bpy`` data (any thread)."""
     return engine_stained_glass(job.array, job.params, density=job.density, progress=progress)
 
@@ -136,7 +136,7 @@ def stained_glass(
     *,
     replace_source: bool = False,
     density=None,
-    progress: Callable[[str, float], bool | None] | None = None,
+    progress: ProgressCallback | None = None,
     **overrides,
 ):
     """Turn a Blender image into a Voronoi stained-glass mosaic.

@@ -4,6 +4,7 @@ import bpy
 
 from . import properties
 from .operators import IMAGE_OT_vitrail_stained_glass
+from .vitrail.schema import GROUP_TITLES
 
 __all__ = ["IMAGE_PT_vitrail_stained_glass", "RENDER_PT_vitrail_stained_glass"]
 
@@ -17,7 +18,7 @@ def draw_parameters(layout, settings, groups, extra=None) -> None:
         if group not in groups:
             continue
         header, body = layout.panel(f"vitrail_{group}", default_closed=group == "run")
-        header.label(text=properties.GROUP_LABELS.get(group, group.title()))
+        header.label(text=GROUP_TITLES[group])  # the schema's title, as in every host
         if body is not None:
             for name in names + (extra or {}).get(group, []):
                 body.prop(settings, name)

@@ -24,35 +24,18 @@ from bpy.props import (
 )
 
 from .vitrail import SCHEMA, Params
+from .vitrail.schema import GROUP_TITLES, color_to_rgb
 
 __all__ = ["VitrailSettings", "copy_parameters", "params_from", "schema_properties"]
 
 # Blender subtypes for the schema's units; units without one are shown in the help text only.
 _FLOAT_SUBTYPES = {"px": "PIXEL"}
 
-# Groups of the schema in the order the panels show them, with their headings.
-GROUP_LABELS = {
-    "pattern": "Pattern",
-    "effects": "Glass and Lead",
-    "animation": "Animation",
-    "run": "Run",
-}
 
-
-def _hex_to_rgb(value: str) -> tuple[float, float, float]:
-    digits = value.lstrip("#")
-    return tuple(int(digits[i : i + 2], 16) / 255.0 for i in (0, 2, 4))
-
-
-def _decimals(param) -> int:
-    """Digits after the point that show the default and the slider ends (2 to 6)."""
-    digits = 2
-    for value in (param.default, param.soft_minimum, param.soft_maximum):
-        if value is None:
-            continue
-        text = f"{float(value):.6f}".rstrip("0")
-        digits = max(digits, len(text.partition(".")[2]))
-    return min(digits, 6)
+def float_step(param) -> int:
+    """The schema's step as Blender's ``FloatProperty(step=)`` takes it: in hundredths,
+    a whole number from 1 to 100 (so a step below 0.01 shows as 0.01)."""
+    return min(max(round(param.step * 100), 1), 100)
 
 
 def _slider_range(param) -> dict:
@@ -74,11 +57,12 @@ def _property(param, options: set[str]):
         return BoolProperty(default=bool(param.default), **common)
     if param.kind == "int":
         bounds = {k: int(v) for k, v in _slider_range(param).items()}
-        return IntProperty(default=int(param.default), **bounds, **common)
+        return IntProperty(default=int(param.default), step=int(param.step), **bounds, **common)
     if param.kind == "float":
         return FloatProperty(
             default=float(param.default),
-            precision=_decimals(param),
+            precision=param.digits,
+            step=float_step(param),
             subtype=_FLOAT_SUBTYPES.get(param.unit, "NONE"),
             **_slider_range(param),
             **common,
@@ -89,7 +73,7 @@ def _property(param, options: set[str]):
     if param.kind == "color":
         # The schema's colours are display (sRGB-encoded) values, hence COLOR_GAMMA.
         return FloatVectorProperty(
-            default=_hex_to_rgb(param.default),
+            default=color_to_rgb(param.default),
             size=3,
             min=0.0,
             max=1.0,
@@ -139,7 +123,7 @@ def parameters_by_group() -> dict[str, list[str]]:
     groups: dict[str, list[str]] = {}
     for param in SCHEMA:
         groups.setdefault(param.group, []).append(param.name)
-    order = list(GROUP_LABELS)
+    order = list(GROUP_TITLES)  # the schema's order, as in every host
     return dict(sorted(groups.items(), key=lambda kv: order.index(kv[0]) if kv[0] in order else 99))
 
 

@@ -106,6 +106,7 @@ if TYPE_CHECKING:  # type checkers and IDEs see the names as if imported eagerly
     from ._pattern import Pattern, SiteError
     from ._pixels import ImageError
     from ._progress import Cancelled
+    from ._svg import cutting_pattern_svg, mosaic_svg, save_cutting_pattern_svg, save_mosaic_svg
     from .contract import OUTPUT_MODES, STAGES, ProgressCallback
     from .schema import (
         PRESETS,
@@ -117,7 +118,6 @@ if TYPE_CHECKING:  # type checkers and IDEs see the names as if imported eagerly
         Preset,
         scaled_params,
     )
-    from ._svg import cutting_pattern_svg, mosaic_svg, save_cutting_pattern_svg, save_mosaic_svg
 
 
 def __getattr__(name: str) -> Any:

@@ -13,8 +13,8 @@ from ._pattern import Pattern
 from ._pixels import ImageError, from_working, to_working
 from ._progress import ProgressCallback, Reporter
 from ._render import check_glass_shows, render_mosaic
-from .schema import ParamError, Params
 from ._voronoi import CpuBackend
+from .schema import ParamError, Params
 
 __all__ = ["optimize", "refine", "render", "stained_glass", "flat_image"]
 

@@ -258,7 +258,9 @@ def run_job(job: Job, progress: Progress | None = None) -> Result:
         pattern = refine(image, pattern, params, progress=progress)
     else:
         raise ValueError(f"unknown task {job.task!r}; expected 'mosaic' or 'refine'")
-    mosaic = np.ascontiguousarray(render(pattern, params, like=image, progress=progress), np.float32)
+    mosaic = np.ascontiguousarray(
+        render(pattern, params, like=image, progress=progress), np.float32
+    )
     if job.save_sites:
         try:
             pattern.save(job.save_sites)

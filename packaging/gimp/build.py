@@ -186,14 +186,17 @@ def translatable_strings(plugin: Path) -> dict[str, list[str]]:
         from vitrail_gimp import arguments
 
         import vitrail
+        import vitrail.schema
 
         for a in arguments.engine_arguments(vitrail.SCHEMA):
             texts = [a.label, a.help] + [t for _, *pair in a.choices for t in pair]
             for text in texts:
-                found.setdefault(text, []).append(f"vitrail/_schema.py ({a.engine_name})")
+                found.setdefault(text, []).append(f"vitrail/schema.py ({a.engine_name})")
+        for group, title in vitrail.schema.GROUP_TITLES.items():  # the dialog's frames
+            found.setdefault(title, []).append(f"vitrail/schema.py (group {group})")
         for preset in vitrail.PRESETS:  # the dialog's preset list
             for text in (preset.label, preset.help):
-                found.setdefault(text, []).append(f"vitrail/_schema.py (preset {preset.nick})")
+                found.setdefault(text, []).append(f"vitrail/schema.py (preset {preset.nick})")
     finally:
         del sys.path[:2]
     return found

@@ -260,6 +260,12 @@ def schema_properties(module, results: dict) -> None:
                 ):
                     if ours is not None and abs(theirs - ours) > 1e-6 * max(1.0, abs(ours)):
                         mismatches.append(f"{owner_name}.{param.name}: {what} {theirs}")
+                # Digits and step: the schema's, as every host shows them.
+                if param.kind == "float" and prop.precision != param.digits:
+                    mismatches.append(f"{owner_name}.{param.name}: precision {prop.precision}")
+                want = module.properties.float_step(param) if param.kind == "float" else 1
+                if prop.step != want:
+                    mismatches.append(f"{owner_name}.{param.name}: step {prop.step}")
     results["schema_mismatches"] = mismatches
     results["schema_names"] = [p.name for p in SCHEMA]
     # Float properties are float32 in Blender; the defaults must still reach the engine as
@@ -308,6 +314,12 @@ def panels_draw(module, results: dict) -> None:
                 getattr(panel, method)(drawer, context)
     module.operators.menu_entry(SimpleNamespace(layout=RecordingLayout(calls)), context)
     results["panel_props"] = sorted({c[1][1] for c in calls if c[0] == "prop"})
+    # The sections' headings: a label right after each panel() call.
+    results["panel_titles"] = [
+        after[2].get("text")
+        for before, after in zip(calls, calls[1:], strict=False)
+        if before[0] == "panel" and after[0] == "label"
+    ]
     results["panel_operators"] = sorted({c[1][0] for c in calls if c[0] == "operator"})
 
 

@@ -198,6 +198,15 @@ def test_panels_show_every_parameter_and_the_operator(blender_run):
     assert results["panel_operators"] == ["image.vitrail_stained_glass"]
 
 
+def test_panels_title_each_group_as_the_schema_does(blender_run):
+    from vitrail.schema import GROUP_TITLES
+
+    _, results, _ = blender_run
+    titles = results["panel_titles"]
+    assert titles and set(titles) <= set(GROUP_TITLES.values())
+    assert {"Cells", "Glass and lead", "Run"} <= set(titles)
+
+
 def test_bad_parameters_give_a_readable_report(blender_run):
     _, results, _ = blender_run
     errors = results["errors"]

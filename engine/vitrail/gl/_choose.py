@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import logging
 
-from ..schema import ParamError
 from .._voronoi import CpuBackend
+from ..schema import ParamError
 from ._context import GlUnavailable
 
 __all__ = ["choose_backend", "is_software", "render_effects"]

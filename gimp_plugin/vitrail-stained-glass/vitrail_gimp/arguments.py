@@ -10,8 +10,11 @@ GIMP; :func:`declare` turns them into ``Gimp.Procedure.add_*_argument`` calls.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any
+
+from vitrail.contract import OUTPUT_MODES
+from vitrail.schema import Group, Param, Unit, option_name
 
 from .i18n import N_, _
 
@@ -28,61 +31,69 @@ __all__ = [
     "restore_color_defaults",
 ]
 
+#: The kinds of argument only GIMP has.
+GIMP_KINDS = ("channel", "path", "file-open", "file-save")
+
 # GIMP's int arguments are gint; doubles are C doubles.
 _INT_RANGE = (-(2**31), 2**31 - 1)
 _DOUBLE_RANGE = (-1.0e300, 1.0e300)
 
 
 @dataclass(frozen=True)
-class Argument:
-    """One GIMP argument.  ``kind`` is an engine kind (int, float, bool, choice, color) or one
-    of GIMP's own (channel, path, file-open, file-save).  ``choices`` holds (nick, label, help).
+class Argument(Param):
+    """One GIMP argument: the engine's :class:`vitrail.schema.Param` (its fields, ``digits``
+    and ``step``) with what GIMP adds.  ``kind`` is an engine kind or one of GIMP's own
+    (channel, path, file-open, file-save); ``choices`` holds (nick, label, help), as
+    ``Gimp.Choice.add`` takes them; a GIMP-only option may have no ``default``.
     ``engine_name`` is the schema name for engine parameters, "" for GIMP-only options."""
 
-    name: str
-    kind: str
-    label: str
-    help: str
     default: Any = None
-    minimum: float | None = None
-    maximum: float | None = None
-    soft_minimum: float | None = None
-    soft_maximum: float | None = None
-    choices: tuple[tuple[str, str, str], ...] = ()
-    group: str = "pattern"
     engine_name: str = ""
-    advanced: bool = False
+
+    def __post_init__(self) -> None:
+        if self.kind not in GIMP_KINDS:
+            super().__post_init__()
+            return
+        # GIMP's own kinds are no engine Kind; the unit and group still are the schema's.
+        object.__setattr__(self, "unit", Unit(self.unit))
+        object.__setattr__(self, "group", Group(self.group))
 
 
-def argument_name(param_name: str) -> str:
-    """GIMP uses kebab-case argument names: ``cell_size`` -> ``cell-size``."""
-    return param_name.replace("_", "-")
+#: GIMP's argument names are the schema's names in kebab case: ``cell_size`` -> ``cell-size``.
+argument_name = option_name
 
 
 def engine_arguments(schema) -> tuple[Argument, ...]:
     """One :class:`Argument` per engine parameter, in schema order."""
     args = []
     for p in schema:
-        label = f"{p.label} ({p.unit})" if p.unit else p.label
+        same = {f.name: getattr(p, f.name) for f in fields(Param)}
         args.append(
             Argument(
-                name=argument_name(p.name),
-                kind=p.kind,
-                label=label,
-                help=p.help,
-                default=p.default,
-                minimum=p.minimum,
-                maximum=p.maximum,
-                soft_minimum=p.soft_minimum,
-                soft_maximum=p.soft_maximum,
-                choices=tuple((c.nick, c.label, c.help) for c in p.choices),
-                group=p.group,
-                engine_name=p.name,
-                advanced=p.advanced,
+                **{
+                    **same,
+                    "name": argument_name(p.name),
+                    "label": f"{p.label} ({p.unit})" if p.unit else p.label,
+                    "choices": tuple((c.nick, c.label, c.help) for c in p.choices),
+                    "engine_name": p.name,
+                }
             )
         )
     return tuple(args)
 
+
+#: What the Result option shows for each of the contract's output modes.
+_OUTPUT_CHOICES = {
+    "replace": (N_("On the layer"), N_("Replace the layer's pixels (inside the selection).")),
+    "new-layer": (
+        N_("On a new layer above"),
+        N_("Keep the layer and put the mosaic on a copy above it."),
+    ),
+    "new-image": (
+        N_("In a new image"),
+        N_("Open the mosaic as a new image; needed when Output scale is not 1."),
+    ),
+}
 
 #: Options of the filter that only exist in GIMP.
 HOST_ARGUMENTS: tuple[Argument, ...] = (
@@ -92,23 +103,7 @@ HOST_ARGUMENTS: tuple[Argument, ...] = (
         N_("Result"),
         N_("Where the mosaic goes."),
         "replace",
-        choices=(
-            (
-                "replace",
-                N_("On the layer"),
-                N_("Replace the layer's pixels (inside the selection)."),
-            ),
-            (
-                "new-layer",
-                N_("On a new layer above"),
-                N_("Keep the layer and put the mosaic on a copy above it."),
-            ),
-            (
-                "new-image",
-                N_("In a new image"),
-                N_("Open the mosaic as a new image; needed when Output scale is not 1."),
-            ),
-        ),
+        choices=tuple((mode, *_OUTPUT_CHOICES[mode]) for mode in OUTPUT_MODES),
         group="output",
     ),
     Argument(

@@ -20,15 +20,9 @@ from gi.repository import Gegl, GimpUi, Gtk  # noqa: E402
 
 from . import arguments  # noqa: E402
 from .i18n import _  # noqa: E402
-from .layout import ADVANCED_TITLE, layout, shown  # noqa: E402
+from .layout import ADVANCED_TITLE, layout, number_widgets  # noqa: E402
 
 __all__ = ["run"]
-
-
-def _digits(a) -> int:
-    """Decimals a float's spin button shows: enough for small values like tolerances."""
-    span = (a.soft_maximum or 0.0) - (a.soft_minimum or 0.0)
-    return 2 if span >= 10 else 3 if span >= 1 else 4
 
 
 CUSTOM = "custom"
@@ -116,14 +110,16 @@ def run(procedure, config, args, title, binary, preview_factory=None, presets=Fa
     ``presets`` puts the preset list on top."""
     GimpUi.init(binary)
     dialog = GimpUi.ProcedureDialog.new(procedure, config, title)
-    # Sliders span the schema's soft range; typing may go up to the hard range.
-    for a in shown(args):
-        if a.kind in ("int", "float") and a.soft_minimum is not None and a.soft_maximum is not None:
-            entry = dialog.get_scale_entry(a.name, 1.0)
-            entry.set_bounds(float(a.soft_minimum), float(a.soft_maximum), False)
-            if a.kind == "float":
-                entry.set_digits(_digits(a))
-                entry.get_spin_button().set_width_chars(_digits(a) + 4)
+    # Sliders span the schema's soft range; typing may go up to the hard range.  Digits
+    # and step are the schema's, as in every host.
+    for name, low, high, digits, step in number_widgets(args):
+        entry = dialog.get_scale_entry(name, 1.0)
+        entry.set_bounds(low, high, False)
+        if digits:
+            entry.set_digits(digits)
+            entry.get_spin_button().set_width_chars(digits + 4)
+        if 10 * step < high - low:
+            entry.set_increments(step, 10 * step)
     parts = []
     for i, (frame_title, names) in enumerate(layout(args)):
         box, label, frame = f"section-{i}-box", f"section-{i}-title", f"section-{i}"

@@ -5,17 +5,27 @@ display.
 
 from __future__ import annotations
 
+from vitrail.schema import GROUP_TITLES
+
 from .i18n import N_
 
-__all__ = ["ADVANCED_TITLE", "OTHER_TITLE", "SECTIONS", "layout", "mnemonic_order", "shown"]
+__all__ = [
+    "ADVANCED_TITLE",
+    "OTHER_TITLE",
+    "SECTIONS",
+    "layout",
+    "mnemonic_order",
+    "number_widgets",
+    "shown",
+]
 
-#: The frames of the dialog: (group, title, the arguments in the order shown).  Arguments
-#: of a group not listed follow the listed ones in declaration order.  The titles are
-#: marked for translation here and translated where the dialog shows them.
+#: The frames of the dialog: (group, the arguments in the order shown).  Each frame's title
+#: is its group's in the schema (:data:`vitrail.schema.GROUP_TITLES`, translated where the
+#: dialog shows it).  Arguments of a group not listed follow the listed ones in
+#: declaration order.
 SECTIONS = (
     (
         "pattern",
-        N_("Cells"),
         (
             "cell-size",
             "cells",
@@ -27,12 +37,8 @@ SECTIONS = (
             "density-strength",
         ),
     ),
-    (
-        "effects",
-        N_("Glass and lead"),
-        ("lead-width", "lead-contrast", "lead-color", "border-lead", "glass-variation"),
-    ),
-    ("output", N_("Result"), ("output", "output-scale", "sites-path", "load-sites", "save-sites")),
+    ("effects", ("lead-width", "lead-contrast", "lead-color", "border-lead", "glass-variation")),
+    ("output", ("output", "output-scale", "sites-path", "load-sites", "save-sites")),
 )
 ADVANCED_TITLE = N_("Advanced")
 #: The frame of the shown arguments no section takes.
@@ -58,9 +64,10 @@ def layout(args):
     visible = shown(args)
     main = [a for a in visible if not a.advanced]
     names = {a.name for a in main}
-    listed = {n for _, _, order in SECTIONS for n in order}
+    listed = {n for _, order in SECTIONS for n in order}
     frames = []
-    for group, title, order in SECTIONS:
+    for group, order in SECTIONS:
+        title = GROUP_TITLES[group]
         mine = [n for n in order if n in names]
         mine += [a.name for a in main if a.group == group and a.name not in listed]
         if mine:
@@ -79,3 +86,14 @@ def mnemonic_order(args) -> list[str]:
     """The arguments as the dialog shows them (frames, then Advanced): who gets the
     keyboard mnemonics first."""
     return [n for _, names in layout(args) for n in names]
+
+
+def number_widgets(args):
+    """How the dialog shows each number it shows with a slider, as the schema says (every
+    host shows the same): (name, slider low, slider high, digits, step).  Sliders span the
+    soft range; typing may go up to the hard range."""
+    return [
+        (a.name, float(a.soft_minimum), float(a.soft_maximum), a.digits, a.step)
+        for a in shown(args)
+        if a.kind in ("int", "float") and a.soft_minimum is not None and a.soft_maximum is not None
+    ]
