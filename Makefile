@@ -104,7 +104,7 @@ test-oldest: $(OLDEST)/.installed-stamp
 		tests/test_schema.py tests/test_pixels.py tests/test_voronoi.py tests/test_lattice.py \
 		tests/test_optimize.py tests/test_editing.py tests/test_progress.py tests/test_cli.py \
 		tests/test_effects.py tests/test_diagram.py tests/test_svg.py tests/test_kernels.py \
-		tests/test_relocate.py tests/test_paper_mode.py tests/test_process.py
+		tests/test_relocate.py tests/test_paper_mode.py tests/test_process.py tests/test_contract.py
 	VITRAIL_NUMBA=0 PYTHONPATH=engine $(OLDEST)/bin/python -m pytest -q -p no:cacheprovider \
 		tests/test_voronoi.py tests/test_optimize.py tests/test_editing.py tests/test_kernels.py \
 		tests/test_effects.py tests/test_relocate.py tests/test_paper_mode.py

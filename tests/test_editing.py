@@ -78,3 +78,51 @@ def test_bad_layout_files(tmp_path, shapes, pattern):
         Pattern.load(tmp_path / "missing.json")
     with pytest.raises(vitrail.ImageError, match="site layout was made for 64x64"):
         vitrail.refine(np.zeros((10, 10, 3)), pattern)
+
+
+def _free_pixels(pattern, n):
+    h, w = pattern.shape
+    taken = {(int(x), int(y)) for x, y in pattern.xy}
+    return [(x, y) for y in range(h) for x in range(w) if (x, y) not in taken][:n]
+
+
+def test_a_bulk_edit_is_the_same_as_one_edit_at_a_time(pattern):
+    ids = [int(i) for i in pattern.ids]
+    (a, b, c) = _free_pixels(pattern, 3)
+    chained = pattern.moved(ids[2], *a)
+    chained, _ = chained.added(*b)
+    chained, _ = chained.added(*c)
+    chained = chained.deleted(ids[0]).deleted(ids[7])
+    bulk = pattern.edited(moves=[(ids[2], *a)], adds=[b, c], deletes=[ids[7], ids[0]])
+    for name in ("ids", "xy", "colors"):
+        np.testing.assert_array_equal(getattr(bulk, name), getattr(chained, name))
+    assert bulk.params == chained.params and np.isnan(bulk.energy)
+    np.testing.assert_array_equal(pattern.edited().xy, pattern.xy)
+
+
+def test_a_bulk_edit_may_swap_two_sites(pattern):
+    first, second = (int(i) for i in pattern.ids[:2])
+    (x1, y1), (x2, y2) = (tuple(int(v) for v in pattern.xy[i]) for i in (0, 1))
+    with pytest.raises(SiteError, match="already holds site"):
+        pattern.moved(first, x2, y2)  # one at a time, the first move lands on the second
+    swapped = pattern.edited(moves=[(first, x2, y2), (second, x1, y1)])
+    assert swapped.xy[:2].tolist() == [[x2, y2], [x1, y1]]
+
+
+@pytest.mark.parametrize(
+    ("edits", "match"),
+    [
+        ({"moves": [(999_999, 0, 0)]}, "no site with id 999999"),
+        ({"deletes": [1, 1]}, "site 1 is deleted twice"),
+        ({"moves": [(1, 0, 0)], "deletes": [1]}, "both moved and deleted"),
+        ({"adds": [(64, 0)]}, r"pixel \(64, 0\) is outside"),
+    ],
+)
+def test_a_bad_bulk_edit_says_what_is_wrong(pattern, edits, match):
+    with pytest.raises(SiteError, match=match):
+        pattern.edited(**edits)
+
+
+def test_a_bulk_edit_cannot_delete_every_site(pattern):
+    with pytest.raises(SiteError, match="delete every site"):
+        pattern.edited(deletes=[int(i) for i in pattern.ids])

@@ -107,7 +107,7 @@ def test_the_api_reference_lists_every_public_name():
     if not api.is_file():
         pytest.skip("docs/ is not beside these tests")
     listed = set(re.findall(r"^\.\. \w+:: vitrail\.(\w+)\s*$", api.read_text(), re.M))
-    assert listed - {"process"} == set(vitrail.__all__)
+    assert listed - {"contract", "process", "schema"} == set(vitrail.__all__)  # - modules
 
 
 def test_the_long_description_links_absolutely():
