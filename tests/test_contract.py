@@ -56,17 +56,46 @@ def _private_imports(path: Path, package: str) -> list[str]:
 
 
 def test_hosts_import_only_public_names():
-    """GIMP's plug-in and Blender's add-on use the contract only.  The command line is
-    exempt until it becomes a host package of its own (issue 18): it still reads private
-    modules for check_glass_shows (_render), write_atomic (_pattern), cells_for_interval
-    (_lattice, through _budget) and its own helpers (_io, _sequence, _budget, _janitor,
-    _tiff16, _cli_animate)."""
+    """GIMP's plug-in and Blender's add-on use the contract only."""
     offenders = []
     for path in sorted(PLUGIN.rglob("*.py")):
         offenders += _private_imports(path, "vitrail")
     for path in sorted(ADDON.glob("*.py")):
         offenders += _private_imports(path, ".vitrail")
     assert offenders == []
+
+
+#: What the command line (``vitrail/cli/``) still takes from the engine's private modules,
+#: and why: ``_mosaic`` (the tests stub the optimiser there), ``check_glass_shows``
+#: (refuse an image all lead before any work), ``write_atomic`` (the one atomic writer),
+#: ``cells_for_interval`` (the memory estimate's cell count).
+CLI_PRIVATE = {"_mosaic", "_render.check_glass_shows", "_pattern.write_atomic"}
+CLI_PRIVATE |= {"_lattice.cells_for_interval"}
+
+
+def _cli_private_imports(path: Path) -> list[str]:
+    """The engine's private names a module of ``vitrail/cli/`` imports (``from ..x``)."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            found += [a.name for a in node.names if a.name.startswith("vitrail._")]
+        elif isinstance(node, ast.ImportFrom) and node.level == 2:
+            if not node.module:
+                found += [a.name for a in node.names if a.name[:1] == "_" != a.name[1:2]]
+            elif node.module.startswith("_"):
+                found += [f"{node.module}.{a.name}" for a in node.names]
+    return found
+
+
+def test_the_command_line_is_a_host_that_imports_only_public_names_but_a_few():
+    cli = REPO / "engine" / "vitrail" / "cli"
+    used = {name for path in sorted(cli.glob("*.py")) for name in _cli_private_imports(path)}
+    assert used <= CLI_PRIVATE, sorted(used - CLI_PRIVATE)
+    # ... and the engine never imports its command line (no cycle, the GIMP bundle leaves
+    # the folder out).
+    for path in (REPO / "engine" / "vitrail").glob("*.py"):
+        text = path.read_text(encoding="utf-8")
+        assert "from .cli" not in text or path.name == "__main__.py", path.name
 
 
 def test_the_check_sees_private_imports(tmp_path):

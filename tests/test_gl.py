@@ -183,7 +183,7 @@ def test_steady_key_frames_same_sites_as_the_cpu(dev):
 
 
 def test_schema_offers_auto_cpu_gl():
-    p = vitrail._schema.schema_param("backend")
+    p = vitrail.schema.schema_param("backend")
     assert p.nicks == ("auto", "cpu", "gl") and p.default == "auto"
 
 

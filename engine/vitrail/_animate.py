@@ -49,7 +49,7 @@ from ._pattern import Pattern
 from ._pixels import ImageError, Layout, from_working, to_working
 from ._progress import Reporter
 from ._render import render_mosaic
-from ._schema import Params, schema_param
+from .schema import Params, schema_param
 
 __all__ = [
     "Animator",

@@ -20,7 +20,7 @@ from . import _kernels
 from ._cells import Spans
 from ._diagram import Diagram, clip_convex
 from ._raster import Raster, scan_convert
-from ._schema import Params
+from .schema import Params
 
 __all__ = ["draw_lead", "glass_runs", "half_widths"]
 

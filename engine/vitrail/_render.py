@@ -38,7 +38,7 @@ from ._lead import draw_lead, glass_runs, half_widths
 from ._pattern import Pattern
 from ._pixels import ImageError
 from ._raster import Raster, output_shape
-from ._schema import Params, color_to_rgb
+from .schema import Params, color_to_rgb
 
 __all__ = [
     "color_difference",

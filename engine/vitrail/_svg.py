@@ -24,7 +24,7 @@ from scipy.cluster.vq import vq
 from ._diagram import Diagram, voronoi_diagram
 from ._pattern import Pattern, write_atomic
 from ._render import lead_color_value, lead_widths
-from ._schema import Params
+from .schema import Params
 
 __all__ = [
     "cutting_pattern_svg",

@@ -16,9 +16,8 @@ import importlib
 import signal
 import sys
 
-from .._progress import Cancelled
-from .._schema import ParamError
-from .._version import __version__
+from .. import Cancelled, __version__
+from ..schema import ParamError
 from . import _common
 from ._common import (
     _OUT_OF_MEMORY,
@@ -135,8 +134,7 @@ def _terminate_as_interrupt():
 def _user_errors() -> tuple[type[BaseException], ...]:
     # Loaded here, not at the top: their modules import numpy (and a command that raised
     # one has loaded them already).
-    from .._pattern import SiteError
-    from .._pixels import ImageError
+    from .. import ImageError, SiteError
 
     return (ParamError, SiteError, ImageError, CliError)
 

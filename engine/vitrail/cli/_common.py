@@ -9,7 +9,7 @@ import math
 import sys
 import time
 
-from .._schema import SCHEMA, Param
+from ..schema import GROUP_TITLES, SCHEMA, Param, option_name
 from ._budget import (
     LONG_JOB_SECONDS,
     Budget,
@@ -79,7 +79,7 @@ def _configure_logging(verbose: bool):
 
 
 def _option(p: Param) -> str:
-    return "--" + p.name.replace("_", "-")
+    return "--" + option_name(p.name)
 
 
 def _number(p: Param, value) -> str:
@@ -121,7 +121,7 @@ def add_schema_options(
         if p.group in skip_groups:
             continue
         if p.group not in groups:
-            groups[p.group] = parser.add_argument_group(f"{p.group} options")
+            groups[p.group] = parser.add_argument_group(GROUP_TITLES[p.group])
         g = groups[p.group]
         kw = {"dest": p.name, "default": argparse.SUPPRESS, "help": _describe(p)}
         if p.kind == "bool":

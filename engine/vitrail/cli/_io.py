@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import ImageError
 from .._pattern import write_atomic
-from .._pixels import ImageError
 from . import _tiff16
 from ._defaults import DEFAULT_MAX_MEGAPIXELS
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._pixels import ImageError
+from .. import ImageError
 from . import _janitor
 from ._defaults import DEFAULT_RATE
 from ._io import (

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._pixels import ImageError
+from .. import ImageError
 
 __all__ = ["encode", "is_sixteen_bit", "read"]
 

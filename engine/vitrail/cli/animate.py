@@ -15,8 +15,8 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .._progress import Cancelled
-from .._schema import Params
+from .. import Cancelled
+from ..schema import Params
 from ._budget import WORKER_BASE, available_memory, estimate, format_bytes
 from ._common import (
     CliError,
@@ -36,7 +36,7 @@ from ._common import (
 from ._defaults import DEFAULT_RATE
 
 if TYPE_CHECKING:
-    from .._animate import KeyFrames
+    from .. import KeyFrames
 
 # The parser is built for every command (and for --version), so the engine's modules,
 # which import numpy, are imported by run_animate only.
@@ -201,7 +201,7 @@ def _carry_audio(source, writer, video_writer: type, *, whole: bool) -> str | No
             f"dropped the input's {codec} audio: --frames makes a chunk, whose sound would not "
             "line up once the chunks are joined; add the sound to the joined video"
         )
-    from .._pixels import ImageError
+    from .. import ImageError
 
     try:
         writer.copy_audio(source.path)
@@ -230,8 +230,7 @@ def run_animate(args: argparse.Namespace) -> int:
     """Run ``vitrail animate``; returns the exit status."""
     from concurrent.futures.process import BrokenProcessPool
 
-    from .._animate import Animator, KeyFrames
-    from .._pixels import ImageError
+    from .. import Animator, ImageError, KeyFrames
     from .._render import check_glass_shows
     from ._sequence import (
         ImageSequence,

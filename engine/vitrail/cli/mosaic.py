@@ -20,12 +20,9 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
-from .. import _mosaic
-from .._pattern import Pattern
-from .._pixels import ImageError
-from .._progress import Cancelled
+from .. import Cancelled, ImageError, Pattern, _mosaic
 from .._render import check_glass_shows
-from .._schema import Params
+from ..schema import Params
 from ._budget import estimate
 from ._common import (
     _OUT_OF_MEMORY,
@@ -434,9 +431,9 @@ def _to_stdout(fmt: str, pattern: Pattern, params: Params, image, icc: bytes | N
     """The mosaic as one file's bytes on standard output (no temporary file: a reader of
     a pipe takes the bytes as they come, and an error leaves the stream short)."""
     if fmt == "svg":
-        from .. import _svg
+        from .. import mosaic_svg
 
-        data = _svg.mosaic_svg(pattern, params).encode()
+        data = mosaic_svg(pattern, params).encode()
     else:
         picture = _mosaic.render(pattern, params, like=image)
         data = encode_image(Path("standard output" + _FORMAT_SUFFIX[fmt]), picture, icc_profile=icc)
@@ -458,12 +455,12 @@ def _to_stdout(fmt: str, pattern: Pattern, params: Params, image, icc: bytes | N
 
 
 def _write_svg(path: Path, pattern: Pattern, params: Params, *, cutting: bool) -> None:
-    from .. import _svg
+    from .. import save_cutting_pattern_svg, save_mosaic_svg
 
     if cutting:
-        _svg.save_cutting_pattern_svg(path, pattern, params)
+        save_cutting_pattern_svg(path, pattern, params)
     else:
-        _svg.save_mosaic_svg(path, pattern, params)
+        save_mosaic_svg(path, pattern, params)
 
 
 def run_demo(args: argparse.Namespace) -> int:

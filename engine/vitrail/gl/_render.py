@@ -8,7 +8,7 @@ from .._diagram import edge_lines, voronoi_diagram
 from .._lead import half_widths
 from .._pattern import Pattern
 from .._render import glass_corners, lead_color_value, output_shape
-from .._schema import Params
+from ..schema import Params
 from ._context import Resources
 from ._device import Device, device
 
