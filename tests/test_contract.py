@@ -252,3 +252,16 @@ def test_a_refine_job_applies_the_host_s_edits():
         process.run_job(process.Job(**{**job.__dict__, "edits": {"deletes": [9]}}))
     with pytest.raises(vitrail.SiteError, match="moves, adds and deletes"):
         process.run_job(process.Job(**{**job.__dict__, "edits": {"swaps": []}}))
+
+
+def test_the_readme_layout_names_every_engine_module():
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    layout = readme[readme.index("## Layout") :]
+    engine = REPO / "engine" / "vitrail"
+    for path in sorted(engine.glob("*.py")):
+        assert path.name in layout, f"README's Layout leaves out {path.name}"
+    for folder in ("gl/", "cli/", "data/"):
+        assert folder in layout, folder
+    for path in sorted((engine / "cli").glob("*.py")):
+        if path.stem not in ("__init__", "__main__"):
+            assert path.stem in layout, f"README's Layout leaves out cli/{path.name}"

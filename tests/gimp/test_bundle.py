@@ -36,7 +36,7 @@ def bundle(tmp_path_factory):
 def test_the_bundle_holds_only_what_the_filter_runs(bundle):
     folder, archive = bundle
     engine = folder / "vitrail"
-    for left_out in ("cli.py", "__main__.py", "_io.py", "_sequence.py", "gl", "data", "shaders"):
+    for left_out in ("cli", "__main__.py", "_animate.py", "_svg.py", "gl", "data"):
         assert not (engine / left_out).exists(), left_out
     names = zipfile.ZipFile(archive).namelist()
     assert f"{PLUGIN}/LICENSE" in names
