@@ -46,7 +46,7 @@ from gi.repository import GimpUi, GLib, Gtk  # noqa: E402
 
 from .i18n import _  # noqa: E402
 
-__all__ = ["LivePreview", "Request", "initial_zoom"]
+__all__ = ["LivePreview", "Request", "factory_for", "initial_zoom"]
 
 #: The preview's longest side, in screen pixels (GimpZoomPreview allows up to 512).
 SIZE = 360
@@ -441,3 +441,33 @@ class _Ticks:
         if self.source is not None:
             GLib.source_remove(self.source)
             self.source = None
+
+
+def factory_for(image, drawables, options, plugin_dir):
+    """``preview_factory`` of the filter's dialog: a live preview of the first layer, or
+    None where there is nothing to preview or no engine (OK then says why).  ``options``
+    reads ``(params, host options)`` from a config as the filter does."""
+    from . import engine, regions
+
+    if not drawables or drawables[0].is_group():
+        return None
+    try:
+        box = regions.box_of(drawables[0], whole=False)
+        runner = engine.choose(plugin_dir)
+    except (regions.CallingError, engine.NoEngine):
+        return None
+
+    def factory(config):
+        preview = LivePreview(
+            image,
+            drawables[0],
+            lambda: options(config),
+            runner,
+            box,
+            lambda host: regions.density_channel(image, host),
+        )
+        params = options(config)[0]
+        preview.zoom_to_cells(params)
+        return preview
+
+    return factory
