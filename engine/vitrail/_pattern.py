@@ -176,21 +176,21 @@ class Pattern:
     def edited(self, *, moves=(), adds=(), deletes=()) -> Pattern:
         """A copy with many edits made at once (section 4.4): what a host's editor collects.
 
+        Unlike a chain of :meth:`moved`, :meth:`added` and :meth:`deleted` (each copies
+        every site), this costs one copy however many edits there are, and the edits count
+        together: two sites may swap pixels, and a site may move onto a pixel a deleted site
+        left.  The result must still hold one site per pixel.  Re-run :func:`vitrail.refine`
+        after.
+
         Parameters
         ----------
         moves : iterable of (site_id, x, y)
             Sites to put at new pixels.
         adds : iterable of (x, y)
             New sites; they get the IDs after the largest, in this order, and start black
-            (and opaque): :func:`vitrail.refine` gives them their colour.
+            and opaque until :func:`vitrail.refine` gives them their colour.
         deletes : iterable of site_id
             Sites to remove.
-
-        Unlike a chain of :meth:`moved`, :meth:`added` and :meth:`deleted` (each copies
-        every site), this costs one copy however many edits there are, and the edits count
-        together: two sites may swap pixels, and a site may move onto a pixel a deleted site
-        left.  The result must still hold one site per pixel.  Re-run :func:`vitrail.refine`
-        after.
 
         Raises
         ------

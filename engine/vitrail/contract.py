@@ -12,8 +12,8 @@ first use (PEP 562).  :mod:`vitrail.schema`, :mod:`vitrail.contract` and
 :mod:`vitrail.process` (host side) import no numpy either, so a host registers its
 options and starts an engine process from a Python without numpy, scipy or numba.
 
-Parameters
-----------
+The parameters
+--------------
 Every option is declared once in :data:`vitrail.SCHEMA` (:mod:`vitrail.schema`): name,
 label, help, default, hard range (validation), slider range, unit, choices with stable
 nicks, group, and the derived ``digits``/``step`` a host's widgets show.  A host builds its
@@ -58,8 +58,8 @@ parameter: GIMP's "Result" option offers all three by these nicks; Blender's
 ``replace_source`` is ``"replace"`` when set and ``"new-image"`` otherwise (Blender images
 have no layers); the command line always writes a new file (``"new-image"``).
 
-Errors
-------
+When something goes wrong
+-------------------------
 :class:`vitrail.ParamError`, :class:`vitrail.ImageError` and :class:`vitrail.SiteError`
 mean what the user gave cannot work (show the message as it is); :class:`vitrail.Cancelled`
 that ``progress`` returned False.
