@@ -31,29 +31,12 @@ def colours(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 
 
 def quantise_before(colors, size, weights, seed=0, iterations=50):
-    """The weighted Lloyd loop as it was: all (N, K, C) differences at once."""
-    from vitrail._svg import _kmeans_pp
+    """The weighted Lloyd loop as it was (all (N, K, C) differences at once): the same
+    function tests/test_svg.py keeps as its oracle."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from test_svg import _hand_assigned_kmeans
 
-    unique, inverse = np.unique(colors, axis=0, return_inverse=True)
-    inverse = inverse.ravel()
-    uw = np.bincount(inverse, weights, len(unique))
-    centres = _kmeans_pp(unique, uw, size, np.random.default_rng(seed))
-    label = np.zeros(len(unique), np.int64)
-    for it in range(iterations):
-        d2 = ((unique[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2)
-        new = np.argmin(d2, axis=1)
-        if it > 0 and np.array_equal(new, label):
-            break
-        label = new
-        mass = np.bincount(label, uw, size)
-        for c in range(colors.shape[1]):
-            total = np.bincount(label, uw * unique[:, c], size)
-            centres[:, c] = np.where(mass > 0, total / np.where(mass > 0, mass, 1), 0)
-        empty = mass <= 0
-        if empty.any():
-            far = np.argsort(-d2[np.arange(len(unique)), label])[: int(empty.sum())]
-            centres[empty] = unique[far]
-    return centres[label][inverse]
+    return _hand_assigned_kmeans(colors, size, weights, seed, iterations)
 
 
 def _rss_mb() -> float:
