@@ -225,19 +225,11 @@ def _parent(pid: int) -> int | None:
 
 
 def _descendants(pid: int) -> list[int]:
-    children: dict[int, list[int]] = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
-        except (OSError, ValueError, IndexError):
-            continue
-        children.setdefault(ppid, []).append(int(stat.parent.name))
-    found, todo = [], [pid]
-    while todo:
-        for child in children.get(todo.pop(), []):
-            found.append(child)
-            todo.append(child)
-    return found
+    """Pids of every process below ``pid``: the helper tests/test_reliability.py uses."""
+    sys.path.insert(0, str(HERE.parent / "tests"))
+    from test_reliability import _descendants as below
+
+    return below(pid)
 
 
 def _alive(pid: int) -> bool:

@@ -44,6 +44,8 @@ gi.require_version("GimpUi", "3.0")
 gi.require_version("Gtk", "3.0")
 from gi.repository import GimpUi, GLib, Gtk  # noqa: E402
 
+import vitrail  # noqa: E402  (lazy: its schema needs no numpy)
+
 from .i18n import _  # noqa: E402
 
 __all__ = ["LivePreview", "Request", "factory_for", "initial_zoom"]
@@ -95,9 +97,6 @@ class LivePreview:
     """
 
     def __init__(self, image, drawable, options, engine, region_box, density_channel):
-        import vitrail
-
-        self.vitrail = vitrail
         self.image, self.drawable, self.options = image, drawable, options
         self.engine, self.region = engine, region_box
         self.density_channel = density_channel
@@ -124,7 +123,6 @@ class LivePreview:
         self.closed = False
         self.cond = threading.Condition()
         self.pending: Request | None = None
-        self.running = False
         self.cache: dict[str, dict] = {}
         self.last_full = 0.0
         self.log = os.environ.get("VITRAIL_PREVIEW_LOG")
@@ -210,7 +208,7 @@ class LivePreview:
         full_w = self.drawable.get_width() if whole else self.region.width
         full_h = self.drawable.get_height() if whole else self.region.height
         fraction = min(1.0, (shown_w * shown_h) / (full_w * full_h))
-        scaled = self.vitrail.scaled_params(params, scale, fraction)
+        scaled = vitrail.scaled_params(params, scale, fraction)
         clamped = params.cell_size * scale < scaled.cell_size - 1e-9 and not params.cells
         density = None
         channel = self.density_channel(host)
@@ -222,7 +220,7 @@ class LivePreview:
             if (dw, dh, dbpp) != (width, height, 1):
                 raise RuntimeError(f"the density map came {dw}x{dh}x{dbpp}, not {width}x{height}")
             density = bytes(raw.get_data())
-        effects = {p.name for p in self.vitrail.SCHEMA if p.group == "effects"}
+        effects = {p.name for p in vitrail.SCHEMA if p.group == "effects"}
         cells = {k: v for k, v in scaled.to_dict().items() if k not in effects}
         key = json.dumps(
             [x, y, shown_w, shown_h, width, height, host["density_source"], cells], sort_keys=True
