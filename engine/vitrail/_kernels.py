@@ -182,19 +182,125 @@ def _energy_of(w, s0, s1, s2, q, c0, c1, c2, channels, paper):
 
 
 @_jit
-def _trade(s, t_x, t_y, n_cand, cands, width, refs, channels, acc, partner, part, apply, labels):
-    """Sums traded when site ``s`` moves to (t_x, t_y); with ``apply``, relabel too.
+def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, near, reads):
+    """Candidate pixels of site ``s`` (see the module docstring), into ``cands``.
 
-    ``cands`` holds the candidate pixels (pixel, inside s, other cell, its squared
-    distance) and ``refs`` the reference's per-pixel (w, w R, w |R|^2).  ``acc`` gets the
-    moving cell's (dW, dS0..2, dQ); ``partner``/``part`` the other cells' (id, then dW,
-    dS0..2, dQ).  Returns the number of partners.
+    ``cands`` is (pixel, inside s, other cell, its squared distance) and ``near`` gets the
+    sites within reach (and 1.5 px more: they are what the evaluation reads of other
+    sites' positions).  With ``reads`` (a (cells,) array; length 0 for none) it also gets
+    the cells whose pixels or sums the evaluation reads: every label of the window and
+    the other cell of every pixel that may leave s.  Returns (candidates, sites near,
+    cells read, window regrowths); a negative count means its array was too small
+    (candidates: minus the pixels needed; the others: -1), and nothing else is valid.
     """
     c_pix, c_inner, c_other, c_d2o = cands
-    wt, wc, q = refs
-    for k in range(5):
-        acc[k] = 0.0
-    n_part = 0
+    sx = xy[s, 0]
+    sy = xy[s, 1]
+    margin = _MARGIN
+    regrown = 0
+    while True:
+        y0 = max(box[s, 0] - margin, 0)
+        y1 = min(box[s, 1] + margin, height)
+        x0 = max(box[s, 2] - margin, 0)
+        x1 = min(box[s, 3] + margin, width)
+        area = (y1 - y0) * (x1 - x0)
+        if area > c_pix.shape[0]:
+            return -area, 0, 0, regrown
+        # The farthest pixel of s, then every site that may take a pixel of s.
+        r2 = 0
+        for y in range(y0, y1):
+            row = y * width
+            for x in range(x0, x1):
+                if labels[row + x] == s:
+                    d2 = (x - sx) * (x - sx) + (y - sy) * (y - sy)
+                    if d2 > r2:
+                        r2 = d2
+        reach = 2.0 * math.sqrt(r2) + _REACH + 0.01
+        n_near = _grid_query(head, nxt, gsize, gw, gh, xy, sx, sy, reach + 1.5, s, near)
+        if n_near < 0:
+            return 0, -1, 0, regrown
+        # Nearest first: a pixel p of s can only go to u if |s - u| < 2 |p - s| + sqrt 2.
+        near_d2 = np.empty(n_near, np.int64)
+        for m in range(n_near):
+            u = near[m]
+            near_d2[m] = (xy[u, 0] - sx) ** 2 + (xy[u, 1] - sy) ** 2
+        by_distance = np.argsort(near_d2)
+        near[:n_near] = near[:n_near][by_distance]
+        near_d2 = near_d2[by_distance]
+        # Candidate pixels: those that can change owner under some move.
+        n_cand = 0
+        n_read = 0
+        last = -1
+        edge = False
+        for y in range(y0, y1):
+            row = y * width
+            on_y_edge = (y == y0 and y0 > 0) or (y == y1 - 1 and y1 < height)
+            for x in range(x0, x1):
+                p = row + x
+                own = labels[p]
+                if reads.shape[0] > 0 and own != last and n_read >= 0:
+                    n_read = _note(reads, n_read, own)
+                    last = own
+                ds2 = (x - sx) * (x - sx) + (y - sy) * (y - sy)
+                if own == s:
+                    bo = -1
+                    bd = 0
+                    bound = 2.0 * math.sqrt(ds2) + _REACH + 0.01
+                    for m in range(n_near):
+                        if near_d2[m] > bound * bound:
+                            break  # no farther site can take p
+                        u = near[m]
+                        ux = xy[u, 0] - x
+                        uy = xy[u, 1] - y
+                        d2 = ux * ux + uy * uy
+                        if bo < 0 or d2 < bd or (d2 == bd and u < bo):
+                            bo = u
+                            bd = d2
+                    if bo < 0 or not math.sqrt(bd) < math.sqrt(ds2) + _REACH:
+                        continue
+                    c_inner[n_cand] = True
+                    c_other[n_cand] = bo
+                    c_d2o[n_cand] = bd
+                    if reads.shape[0] > 0 and n_read >= 0:
+                        n_read = _note(reads, n_read, bo)
+                else:
+                    ox = xy[own, 0] - x
+                    oy = xy[own, 1] - y
+                    do2 = ox * ox + oy * oy
+                    if not math.sqrt(ds2) < math.sqrt(do2) + _REACH:
+                        continue
+                    c_inner[n_cand] = False
+                    c_other[n_cand] = own
+                    c_d2o[n_cand] = do2
+                c_pix[n_cand] = p
+                n_cand += 1
+                if on_y_edge or (x == x0 and x0 > 0) or (x == x1 - 1 and x1 < width):
+                    edge = True
+        if not edge:
+            return n_cand, n_near, n_read, regrown
+        margin += _MARGIN
+        regrown += 1
+
+
+@_jit
+def _note(reads, n, cell):
+    """Add ``cell`` to the first ``n`` entries of ``reads`` unless there; -1 when full."""
+    for k in range(n):
+        if reads[k] == cell:
+            return n
+    if n == reads.shape[0]:
+        return -1
+    reads[n] = cell
+    return n + 1
+
+
+@_jit
+def _changes(s, t_x, t_y, n_cand, cands, width, pix, other):
+    """The candidate pixels that change owner when ``s`` moves to (t_x, t_y), in candidate
+    order, into ``pix`` with their other cell in ``other`` (as ``-1 - o`` for a pixel that
+    leaves s for o).  Returns their number, or -1 if ``pix`` is too small."""
+    c_pix, c_inner, c_other, c_d2o = cands
+    n = 0
     for c in range(n_cand):
         p = c_pix[c]
         py = p // width
@@ -205,16 +311,37 @@ def _trade(s, t_x, t_y, n_cand, cands, width, refs, channels, acc, partner, part
         o = c_other[c]
         d2o = c_d2o[c]
         wins = d2t < d2o or (d2t == d2o and s < o)
-        if c_inner[c]:
-            if wins:
-                continue
-            sign = -1.0  # p leaves s for o
-        else:
-            if not wins:
-                continue
+        if c_inner[c] == wins:
+            continue  # stays where it is
+        if n == pix.shape[0]:
+            return -1
+        pix[n] = p
+        other[n] = -1 - o if c_inner[c] else o
+        n += 1
+    return n
+
+
+@_jit
+def _trade(n, pix, other, refs, channels, acc, partner, part):
+    """Sums traded by the changes ``pix, other`` (from :func:`_changes`) of a move of s.
+
+    ``refs`` holds the reference's per-pixel (w, w R, w |R|^2).  ``acc`` gets the moving
+    cell's (dW, dS0..2, dQ); ``partner``/``part`` the other cells' (id, then dW, dS0..2,
+    dQ).  Returns the number of partners.
+    """
+    wt, wc, q = refs
+    for k in range(5):
+        acc[k] = 0.0
+    n_part = 0
+    for c in range(n):
+        p = pix[c]
+        code = other[c]
+        if code >= 0:
+            o = code
             sign = 1.0  # p joins s from o
-        if apply:
-            labels[p] = s if sign > 0 else o
+        else:
+            o = -1 - code
+            sign = -1.0  # p leaves s for o
         pw = wt[p]
         pq = q[p]
         k = 0
@@ -276,33 +403,149 @@ def _mean_color(k, W, S, colors, color, site_pixel, channels):
 
 
 @_jit
-def local_sweep(
-    order,
-    labels,
-    width,
-    xy,
-    occ,
-    box,
-    head,
-    nxt,
-    gsize,
-    gw,
-    gh,
-    color,
-    wt,
-    wc,
-    q,
-    W,
-    S,
-    Q,
-    colors,
-    cell_e,
-    paper,
-    energy,
-    tie,
-    touched,
-    floor,
-):
+def _best_move(s, n_cand, cands, work, width, height, occ, xy, refs, color, W, S, Q, colors,
+               cell_e, paper, tie):  # fmt: skip
+    """The exact change of E_color of each of the 8 moves of ``s``; returns the chosen
+    move (the lowest direction within ``tie`` of the smallest, as
+    :func:`vitrail._optimize.best_moves`; -1: none possible) and its change."""
+    pix, other, acc, partner, part, dE = work
+    channels = color.shape[1]
+    sx = xy[s, 0]
+    sy = xy[s, 1]
+    for j in range(8):
+        tx = sx + _DX[j]
+        ty = sy + _DY[j]
+        dE[j] = np.inf
+        if tx < 0 or tx >= width or ty < 0 or ty >= height or occ[ty * width + tx] >= 0:
+            continue
+        n = _changes(s, tx, ty, n_cand, cands, width, pix, other)
+        n_part = _trade(n, pix, other, refs, channels, acc, partner, part)
+        d = _moved_energy(s, ty * width + tx, acc, W, S, Q, color, channels, paper)
+        d -= cell_e[s]
+        for k in range(n_part):
+            o = partner[k]
+            d += _partner_energy(o, k, part, W, S, Q, colors, channels, paper) - cell_e[o]
+        dE[j] = d
+    low = np.inf
+    for j in range(8):
+        low = min(low, dE[j])
+    for j in range(8):
+        if dE[j] < np.inf and dE[j] <= low + tie:
+            return j, dE[j]
+    return -1, np.inf
+
+
+@_jit
+def _work(cap):
+    """Scratch arrays for candidates (``cap`` pixels) and for one move's changes."""
+    cands = (
+        np.empty(cap, np.int64),
+        np.empty(cap, np.bool_),
+        np.empty(cap, np.int64),
+        np.empty(cap, np.int64),
+    )
+    work = (
+        np.empty(cap, np.int64),
+        np.empty(cap, np.int64),
+        np.empty(5, np.float64),
+        np.empty(cap, np.int64),
+        np.empty((cap, 5), np.float64),
+        np.empty(8, np.float64),
+    )
+    return cands, work
+
+
+@_jit
+def _apply(s, j, n, pix, other, work, labels, width, xy, occ, box, head, nxt, gsize, gw,
+           color, refs, W, S, Q, colors, cell_e, paper, touched):  # fmt: skip
+    """Move ``s`` by move ``j`` whose changes are ``pix, other`` (from :func:`_changes`):
+    labels, sums, energies, colours, position, occupancy, grid and boxes.  Returns the
+    number of partners, left in ``work``'s partner array."""
+    _, _, acc, partner, part, _ = work
+    channels = color.shape[1]
+    sx = xy[s, 0]
+    sy = xy[s, 1]
+    tx = sx + _DX[j]
+    ty = sy + _DY[j]
+    t = ty * width + tx
+    n_part = _trade(n, pix, other, refs, channels, acc, partner, part)
+    e_s = _moved_energy(s, t, acc, W, S, Q, color, channels, paper)
+    for k in range(n_part):
+        o = partner[k]
+        e_o = _partner_energy(o, k, part, W, S, Q, colors, channels, paper)
+        W[o] += part[k, 0]
+        for ch in range(channels):
+            S[o, ch] += part[k, 1 + ch]
+        Q[o] += part[k, 4]
+        cell_e[o] = e_o
+        if not paper:
+            _mean_color(o, W, S, colors, color, xy[o, 1] * width + xy[o, 0], channels)
+        touched[o] = True
+    W[s] += acc[0]
+    for ch in range(channels):
+        S[s, ch] += acc[1 + ch]
+    Q[s] += acc[4]
+    cell_e[s] = e_s
+    if paper:
+        for ch in range(channels):
+            colors[s, ch] = color[t, ch]
+    else:
+        _mean_color(s, W, S, colors, color, t, channels)
+    touched[s] = True
+    occ[sy * width + sx] = -1
+    occ[t] = s
+    _grid_move(head, nxt, gsize, gw, s, sx, sy, tx, ty)
+    xy[s, 0] = tx
+    xy[s, 1] = ty
+    # Relabel; boxes stay supersets of their cells: grow them by the pixels they gained.
+    for c in range(n):
+        p = pix[c]
+        code = other[c]
+        o = s if code >= 0 else -1 - code
+        labels[p] = o
+        py = p // width
+        px = p - py * width
+        box[o, 0] = min(box[o, 0], py)
+        box[o, 1] = max(box[o, 1], py + 1)
+        box[o, 2] = min(box[o, 2], px)
+        box[o, 3] = max(box[o, 3], px + 1)
+    box[s, 0] = min(box[s, 0], ty)
+    box[s, 1] = max(box[s, 1], ty + 1)
+    box[s, 2] = min(box[s, 2], tx)
+    box[s, 3] = max(box[s, 3], tx + 1)
+    return n_part
+
+
+@_jit
+def _evaluate(s, cands, work, near, reads, labels, width, height, xy, occ, box, head, nxt,
+              gsize, gw, gh, color, refs, W, S, Q, colors, cell_e, paper, tie):  # fmt: skip
+    """Scan and evaluate site ``s``, growing the scratch arrays as needed.
+
+    Returns (move, its change, changes of that move in ``work``'s first two arrays or -1,
+    sites near, cells read or -1, regrowths, cands, work, near): the arrays may be new.
+    """
+    while True:
+        n_cand, n_near, n_read, regrown = _scan(
+            s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, near, reads
+        )
+        if n_cand < 0:
+            cands, work = _work(-2 * n_cand)
+        elif n_near < 0:
+            near = np.empty(2 * near.shape[0], np.int64)
+        else:
+            break
+    j, d = _best_move(s, n_cand, cands, work, width, height, occ, xy, refs, color, W, S, Q,
+                      colors, cell_e, paper, tie)  # fmt: skip
+    n = -1
+    if j >= 0:
+        n = _changes(s, xy[s, 0] + _DX[j], xy[s, 1] + _DY[j], n_cand, cands, width,
+                     work[0], work[1])  # fmt: skip
+    return j, d, n, n_near, n_read, regrown, cands, work, near
+
+
+@_jit
+def local_sweep(order, labels, width, xy, occ, box, head, nxt, gsize, gw, gh, color, wt,
+                wc, q, W, S, Q, colors, cell_e, paper, energy, tie, touched, floor):  # fmt: skip
     """One sweep of the local step over the sites in ``order``, each moved before the next.
 
     Updates ``labels`` (flat, H*W), ``xy``, ``occ`` (flat, site on a pixel or -1), ``box``
@@ -310,194 +553,138 @@ def local_sweep(
     ``colors`` and energies ``cell_e`` in place, and sets ``touched`` for every cell that
     changed.  Moves within ``tie`` of the best count as equal (the lowest direction wins);
     a site moves only if that lowers the energy by more than ``floor`` (and than 1e-12 of
-    it: :func:`vitrail._optimize.min_gain`).
+    it: :func:`vitrail._optimize.min_gain`).  This is the canonical order, which
+    :func:`evaluate_sites` with :func:`walk_group` reproduce exactly on several threads.
     Returns (energy, moves, evaluations, window regrowths).
     """
-    channels = color.shape[1]
     height = labels.shape[0] // width
-    cap = 4096
-    c_pix = np.empty(cap, np.int64)
-    c_inner = np.empty(cap, np.bool_)
-    c_other = np.empty(cap, np.int64)
-    c_d2o = np.empty(cap, np.int64)
+    cands, work = _work(4096)
     near = np.empty(256, np.int64)
-    partner = np.empty(cap, np.int64)
-    part = np.empty((cap, 5), np.float64)
-    acc = np.empty(5, np.float64)
-    dE = np.empty(8, np.float64)
+    no_reads = np.empty(0, np.int64)
+    refs = (wt, wc, q)
     moves = 0
     evaluations = 0
     regrown = 0
     for idx in range(order.shape[0]):
         s = order[idx]
-        sx = xy[s, 0]
-        sy = xy[s, 1]
         evaluations += 1
-        margin = _MARGIN
-        while True:
-            y0 = max(box[s, 0] - margin, 0)
-            y1 = min(box[s, 1] + margin, height)
-            x0 = max(box[s, 2] - margin, 0)
-            x1 = min(box[s, 3] + margin, width)
-            area = (y1 - y0) * (x1 - x0)
-            if area > c_pix.shape[0]:
-                cap = 2 * area
-                c_pix = np.empty(cap, np.int64)
-                c_inner = np.empty(cap, np.bool_)
-                c_other = np.empty(cap, np.int64)
-                c_d2o = np.empty(cap, np.int64)
-                partner = np.empty(cap, np.int64)
-                part = np.empty((cap, 5), np.float64)
-            # The farthest pixel of s, then every site that may take a pixel of s.
-            r2 = 0
-            for y in range(y0, y1):
-                row = y * width
-                for x in range(x0, x1):
-                    if labels[row + x] == s:
-                        d2 = (x - sx) * (x - sx) + (y - sy) * (y - sy)
-                        if d2 > r2:
-                            r2 = d2
-            reach = 2.0 * math.sqrt(r2) + _REACH + 0.01
-            while True:
-                n_near = _grid_query(head, nxt, gsize, gw, gh, xy, sx, sy, reach, s, near)
-                if n_near >= 0:
-                    break
-                near = np.empty(2 * near.shape[0], np.int64)
-            # Nearest first: a pixel p of s can only go to u if |s - u| < 2 |p - s| + sqrt 2.
-            near_d2 = np.empty(n_near, np.int64)
-            for m in range(n_near):
-                u = near[m]
-                near_d2[m] = (xy[u, 0] - sx) ** 2 + (xy[u, 1] - sy) ** 2
-            by_distance = np.argsort(near_d2)
-            near[:n_near] = near[:n_near][by_distance]
-            near_d2 = near_d2[by_distance]
-            # Candidate pixels: those that can change owner under some move.
-            n_cand = 0
-            edge = False
-            for y in range(y0, y1):
-                row = y * width
-                on_y_edge = (y == y0 and y0 > 0) or (y == y1 - 1 and y1 < height)
-                for x in range(x0, x1):
-                    p = row + x
-                    own = labels[p]
-                    ds2 = (x - sx) * (x - sx) + (y - sy) * (y - sy)
-                    if own == s:
-                        bo = -1
-                        bd = 0
-                        bound = 2.0 * math.sqrt(ds2) + _REACH + 0.01
-                        for m in range(n_near):
-                            if near_d2[m] > bound * bound:
-                                break  # no farther site can take p
-                            u = near[m]
-                            ux = xy[u, 0] - x
-                            uy = xy[u, 1] - y
-                            d2 = ux * ux + uy * uy
-                            if bo < 0 or d2 < bd or (d2 == bd and u < bo):
-                                bo = u
-                                bd = d2
-                        if bo < 0 or not math.sqrt(bd) < math.sqrt(ds2) + _REACH:
-                            continue
-                        c_inner[n_cand] = True
-                        c_other[n_cand] = bo
-                        c_d2o[n_cand] = bd
-                    else:
-                        ox = xy[own, 0] - x
-                        oy = xy[own, 1] - y
-                        do2 = ox * ox + oy * oy
-                        if not math.sqrt(ds2) < math.sqrt(do2) + _REACH:
-                            continue
-                        c_inner[n_cand] = False
-                        c_other[n_cand] = own
-                        c_d2o[n_cand] = do2
-                    c_pix[n_cand] = p
-                    n_cand += 1
-                    if on_y_edge or (x == x0 and x0 > 0) or (x == x1 - 1 and x1 < width):
-                        edge = True
-            if not edge:
-                break
-            margin += _MARGIN
-            regrown += 1
-        # The exact change of E_color of each move.
-        cands = (c_pix, c_inner, c_other, c_d2o)
-        refs = (wt, wc, q)
-        best = -1
-        for j in range(8):
-            tx = sx + _DX[j]
-            ty = sy + _DY[j]
-            dE[j] = np.inf
-            if tx < 0 or tx >= width or ty < 0 or ty >= height or occ[ty * width + tx] >= 0:
-                continue
-            n_part = _trade(
-                s, tx, ty, n_cand, cands, width, refs, channels, acc, partner, part, False, labels
-            )
-            d = _moved_energy(s, ty * width + tx, acc, W, S, Q, color, channels, paper)
-            d -= cell_e[s]
-            for k in range(n_part):
-                o = partner[k]
-                d += _partner_energy(o, k, part, W, S, Q, colors, channels, paper) - cell_e[o]
-            dE[j] = d
-        # vitrail._optimize.best_moves: the lowest direction within ``tie`` of the smallest.
-        low = np.inf
-        for j in range(8):
-            low = min(low, dE[j])
-        for j in range(8):
-            if dE[j] < np.inf and dE[j] <= low + tie:
-                best = j
-                break
-        if best < 0 or not dE[best] < -max(1e-12 * max(energy, 1e-12), floor):
+        j, d, n, _, _, g, cands, work, near = _evaluate(
+            s, cands, work, near, no_reads, labels, width, height, xy, occ, box, head, nxt,
+            gsize, gw, gh, color, refs, W, S, Q, colors, cell_e, paper, tie,
+        )  # fmt: skip
+        regrown += g
+        if j < 0 or not d < -max(1e-12 * max(energy, 1e-12), floor):
             continue
-        # Apply the best move: labels, sums, energies, colours, position, grid, boxes.
-        tx = sx + _DX[best]
-        ty = sy + _DY[best]
-        t = ty * width + tx
-        n_part = _trade(
-            s, tx, ty, n_cand, cands, width, refs, channels, acc, partner, part, True, labels
-        )
-        e_s = _moved_energy(s, t, acc, W, S, Q, color, channels, paper)
-        for k in range(n_part):
-            o = partner[k]
-            e_o = _partner_energy(o, k, part, W, S, Q, colors, channels, paper)
-            W[o] += part[k, 0]
-            for ch in range(channels):
-                S[o, ch] += part[k, 1 + ch]
-            Q[o] += part[k, 4]
-            cell_e[o] = e_o
-            if not paper:
-                _mean_color(o, W, S, colors, color, xy[o, 1] * width + xy[o, 0], channels)
-            touched[o] = True
-        W[s] += acc[0]
-        for ch in range(channels):
-            S[s, ch] += acc[1 + ch]
-        Q[s] += acc[4]
-        cell_e[s] = e_s
-        if paper:
-            for ch in range(channels):
-                colors[s, ch] = color[t, ch]
-        else:
-            _mean_color(s, W, S, colors, color, t, channels)
-        touched[s] = True
-        energy += dE[best]
-        occ[sy * width + sx] = -1
-        occ[t] = s
-        _grid_move(head, nxt, gsize, gw, s, sx, sy, tx, ty)
-        xy[s, 0] = tx
-        xy[s, 1] = ty
-        # Boxes stay supersets of their cells: grow them by the pixels they gained.
-        for c in range(n_cand):
-            p = c_pix[c]
-            o = labels[p]
-            py = p // width
-            px = p - py * width
-            box[o, 0] = min(box[o, 0], py)
-            box[o, 1] = max(box[o, 1], py + 1)
-            box[o, 2] = min(box[o, 2], px)
-            box[o, 3] = max(box[o, 3], px + 1)
-        box[s, 0] = min(box[s, 0], ty)
-        box[s, 1] = max(box[s, 1], ty + 1)
-        box[s, 2] = min(box[s, 2], tx)
-        box[s, 3] = max(box[s, 3], tx + 1)
+        _apply(s, j, n, work[0], work[1], work, labels, width, xy, occ, box, head, nxt, gsize,
+               gw, color, refs, W, S, Q, colors, cell_e, paper, touched)  # fmt: skip
+        energy += d
         moves += 1
     return energy, moves, evaluations, regrown
+
+
+#: Per site of a group, the most changed pixels and read cells and sites the parallel
+#: evaluation keeps; a site with more is evaluated again when its turn comes.
+_KEEP_CHANGES = 384
+_KEEP_READS = 96
+
+
+@_jit
+def evaluate_sites(sites, start, stop, labels, width, xy, occ, box, head, nxt, gsize, gw, gh,
+                   color, wt, wc, q, W, S, Q, colors, cell_e, paper, tie, best, gain, n_chg,
+                   chg_pix, chg_other, n_near, near_out, n_read, reads_out,
+                   regrown):  # fmt: skip
+    """Evaluate ``sites[start:stop]`` against the current state, changing nothing in it.
+
+    Per site i: its move ``best[i]`` (-1: none) and change ``gain[i]``, that move's
+    changed pixels (``n_chg[i]`` of ``chg_pix[i], chg_other[i]``; -1: too many), the sites
+    near it (``n_near``, ``near_out``) and the cells it read (``n_read``, ``reads_out``;
+    -1: too many).  Pure in its inputs, so ranges may run on several threads at once.
+    """
+    height = labels.shape[0] // width
+    cands, work = _work(4096)
+    near = np.empty(256, np.int64)
+    reads = np.empty(reads_out.shape[1], np.int64)
+    refs = (wt, wc, q)
+    for i in range(start, stop):
+        s = sites[i]
+        j, d, n, nn, nr, g, cands, work, near = _evaluate(
+            s, cands, work, near, reads, labels, width, height, xy, occ, box, head, nxt,
+            gsize, gw, gh, color, refs, W, S, Q, colors, cell_e, paper, tie,
+        )  # fmt: skip
+        best[i] = j
+        gain[i] = d
+        regrown[i] = g
+        n_chg[i] = n if n <= chg_pix.shape[1] else -1
+        for c in range(max(n_chg[i], 0)):
+            chg_pix[i, c] = work[0][c]
+            chg_other[i, c] = work[1][c]
+        n_near[i] = nn if nn <= near_out.shape[1] else -1
+        for c in range(max(n_near[i], 0)):
+            near_out[i, c] = near[c]
+        n_read[i] = nr
+        for c in range(max(nr, 0)):
+            reads_out[i, c] = reads[c]
+
+
+@_jit
+def walk_group(sites, best, gain, n_chg, chg_pix, chg_other, n_near, near_out, n_read,
+               reads_out, stamp, changed, moved, labels, width, xy, occ, box, head, nxt,
+               gsize, gw, gh, color, wt, wc, q, W, S, Q, colors, cell_e, paper, energy, tie,
+               touched, floor):  # fmt: skip
+    """Apply the moves of a group evaluated by :func:`evaluate_sites`, in order, exactly
+    as :func:`local_sweep` would: a site whose evaluation read a cell that an earlier
+    move of the group changed (``changed[c] == stamp``), or a site that moved
+    (``moved``), is evaluated again first.
+
+    Every read is recorded: the labels of the site's window and its pixels' other cells
+    (pixels and sums) and the sites within its reach and 1.5 px more (positions; a site
+    farther away cannot come within reach in one move).  Returns (energy, moves,
+    re-evaluations, regrowths of those).
+    """
+    height = labels.shape[0] // width
+    cands, work = _work(4096)
+    near = np.empty(256, np.int64)
+    no_reads = np.empty(0, np.int64)
+    refs = (wt, wc, q)
+    moves = 0
+    again = 0
+    regrown = 0
+    for i in range(sites.shape[0]):
+        s = sites[i]
+        fresh = n_chg[i] < 0 and best[i] >= 0
+        fresh = fresh or n_near[i] < 0 or n_read[i] < 0
+        for c in range(max(n_read[i], 0)):
+            if fresh:
+                break
+            fresh = changed[reads_out[i, c]] == stamp
+        for c in range(max(n_near[i], 0)):
+            if fresh:
+                break
+            fresh = moved[near_out[i, c]] == stamp
+        if fresh:
+            again += 1
+            j, d, n, _, _, g, cands, work, near = _evaluate(
+                s, cands, work, near, no_reads, labels, width, height, xy, occ, box, head,
+                nxt, gsize, gw, gh, color, refs, W, S, Q, colors, cell_e, paper, tie,
+            )  # fmt: skip
+            regrown += g
+            pix, other = work[0], work[1]
+        else:
+            j, d, n = best[i], gain[i], n_chg[i]
+            pix, other = chg_pix[i], chg_other[i]
+        if j < 0 or not d < -max(1e-12 * max(energy, 1e-12), floor):
+            continue
+        n_part = _apply(s, j, n, pix, other, work, labels, width, xy, occ, box, head, nxt,
+                        gsize, gw, color, refs, W, S, Q, colors, cell_e, paper,
+                        touched)  # fmt: skip
+        partner = work[3]
+        changed[s] = stamp
+        moved[s] = stamp
+        for k in range(n_part):
+            changed[partner[k]] = stamp
+        energy += d
+        moves += 1
+    return energy, moves, again, regrown
 
 
 # --- global step (4.2): labels, per-cell sums, the 3x3 estimate --------------------------
