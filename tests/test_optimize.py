@@ -1,7 +1,10 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from PIL import Image
 
 import vitrail
 from vitrail import _kernels
@@ -188,3 +191,100 @@ def test_steady_global_step_moves_only_where_the_estimate_clears_its_floor(shape
     assert iterations == 0 and np.array_equal(state.xy, xy)
     state, record = opt.local_step(state, 5, 0.0, 0, Reporter(None), 1e9)
     assert record["moves"] == 0 and np.array_equal(state.xy, xy)
+
+
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("rule", ["mean", "paper"])
+def test_local_step_is_the_same_on_any_number_of_threads(rule, engine_path):
+    if engine_path == "numpy":
+        pytest.skip("the threads evaluate the compiled loops")
+    # A group's sites are evaluated at once on several threads, then applied in order:
+    # the result is the one-by-one sweep's (the canonical order), whatever the threads.
+    img = np.random.default_rng(3).random((150, 170, 3)).astype(np.float32)
+    xy = hex_lattice_sites(img.shape[:2], interval=4, jitter=0.5, seed=1)
+    results = []
+    try:
+        for threads in (1, 2, 4):
+            _kernels.set_threads(threads)
+            state, record = opt._local_compiled(
+                fresh_state(img, xy.copy(), rule), 3, 0.0, 5, Reporter(None)
+            )
+            results.append((state.xy.copy(), state.labels.copy(), record))
+    finally:
+        _kernels.set_threads(None)
+    # The groups are big enough for several threads to share them.
+    assert len(xy) > 1000 and results[0][2]["moves"] > 0
+    for xy_t, labels_t, record_t in results[1:]:
+        np.testing.assert_array_equal(xy_t, results[0][0])
+        np.testing.assert_array_equal(labels_t, results[0][1])
+        assert record_t["predicted_energy"] == results[0][2]["predicted_energy"]
+    # The same as one sweep at a time, site by site, in the groups' order.
+    expected = _one_by_one(fresh_state(img, xy.copy(), rule), 3, 5)
+    np.testing.assert_array_equal(results[0][0], expected)
+
+
+def _one_by_one(state, sweeps, seed):
+    """The local step's canonical order run by :func:`_kernels.local_sweep` itself."""
+    h, w = state.labels.shape
+    xy, n, ref, st = state.xy, len(state.xy), state.ref, state.stats
+    occ = np.full(h * w, -1, np.int32)
+    occ[xy[:, 1] * w + xy[:, 0]] = np.arange(n, dtype=np.int32)
+    box = opt._cell_boxes(state.labels, xy)
+    grid = _kernels.Grid(xy, (h, w), np.sqrt(h * w / n))
+    rng = np.random.default_rng(seed)
+    active, energy = np.ones(n, bool), state.energy
+    for _ in range(sweeps):
+        order = np.concatenate(opt._batches(xy, active, rng))
+        touched = np.zeros(n, bool)
+        energy = _kernels.local_sweep(
+            order, state.labels.reshape(-1), w, xy, occ, box, grid.head, grid.nxt, grid.size,
+            grid.gw, grid.gh, ref.color, ref.w, ref.wc, ref.q, st.W, st.S, st.Q,
+            state.colors, state.cell_e, state.rule == "paper", energy,
+            opt.tie_tolerance(ref, n), touched, 0.0,
+        )[0]  # fmt: skip
+        active = touched
+    return xy
+
+
+PHOTOS = Path(__file__).resolve().parent.parent / "bench" / "photos"
+
+
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("photo", ["coffee", "astronaut"])
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        pytest.param({}, id="defaults"),
+        pytest.param({"color_rule": "paper", "detail": 0.0, "relocation": 0}, id="paper"),
+    ],
+)
+def test_numpy_and_compiled_give_the_same_sites(photo, overrides, monkeypatch, engine_path):
+    if engine_path == "numpy":
+        pytest.skip("runs both paths itself")
+    # Without numba (GIMP's Python, VITRAIL_NUMBA=0) the very same mosaic: the same
+    # labels, global step, local step order and relocation.
+    img = np.asarray(Image.open(PHOTOS / f"{photo}.png").convert("RGB"))[60:220, 90:290]
+    params = vitrail.Params(cell_size=9, seed=2, **overrides)
+    compiled = vitrail.optimize(img, params)
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    numpy_path = vitrail.optimize(img, params)
+    assert len(compiled) > 300
+    np.testing.assert_array_equal(numpy_path.xy, compiled.xy)
+    assert numpy_path.energy == pytest.approx(compiled.energy, rel=1e-9)
+
+
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
+def test_numpy_and_compiled_steadied_key_frames_agree(monkeypatch, engine_path):
+    if engine_path == "numpy":
+        pytest.skip("runs both paths itself")
+    img = np.asarray(Image.open(PHOTOS / "coffee.png").convert("RGB"))[60:200, 90:260]
+    params = vitrail.Params(cell_size=8, seed=1)
+    color = img.astype(np.float32) / 255
+    xy = opt.initial_sites(color, params)
+    runs = []
+    for available in (True, False):
+        monkeypatch.setattr(_kernels, "AVAILABLE", available)
+        runs.append(
+            opt.generate_from(color, None, xy, params, BACKEND, Reporter(None), steadiness=0.05)
+        )
+    np.testing.assert_array_equal(runs[0].xy, runs[1].xy)

@@ -71,7 +71,12 @@ except ImportError:  # numba missing or switched off: the numpy code runs instea
 __all__ = [
     "AVAILABLE",
     "Grid",
+    "threads",
+    "set_threads",
+    "in_parallel",
     "local_sweep",
+    "evaluate_sites",
+    "walk_group",
     "greedy_colouring",
     "nearest_labels",
     "cell_sums",
@@ -81,6 +86,56 @@ __all__ = [
     "insertion_sums",
     "cell_candidates",
 ]
+
+
+def threads() -> int:
+    """Threads the local step evaluates on: ``VITRAIL_THREADS``, else the cores this process
+    may run on.  The result never depends on it (see :func:`evaluate_sites`)."""
+    if _THREADS is not None:
+        return _THREADS
+    value = os.environ.get("VITRAIL_THREADS", "")
+    if value.strip().isdigit() and int(value) > 0:
+        return int(value)
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except AttributeError:  # macOS, Windows
+        return max(os.cpu_count() or 1, 1)
+
+
+def set_threads(count: int | None) -> None:
+    """Use ``count`` threads from now on (None: back to :func:`threads`' default)."""
+    global _THREADS, _POOL
+    if count is not None and count < 1:
+        raise ValueError(f"threads: {count} is not a positive whole number")
+    _THREADS = count
+    if _POOL is not None:
+        _POOL.shutdown()
+        _POOL = None
+
+
+_THREADS: int | None = None
+_POOL = None
+#: Sites evaluated per task: fewer, and handing tasks to threads costs more than it saves.
+_TASK_SITES = 32
+
+
+def in_parallel(task, count: int) -> None:
+    """Run ``task(start, stop)`` over ``range(count)`` in pieces, on :func:`threads` threads
+    (the compiled loops release the GIL); each piece must write only its own part."""
+    n = threads()
+    if n == 1 or count < 2 * _TASK_SITES:
+        task(0, count)
+        return
+    global _POOL
+    if _POOL is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL = ThreadPoolExecutor(n, thread_name_prefix="vitrail")
+    pieces = min(4 * n, max(count // _TASK_SITES, 1))
+    bounds = [count * k // pieces for k in range(pieces + 1)]
+    for future in [_POOL.submit(task, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]:
+        future.result()
+
 
 # The 8 moves, as in vitrail._optimize.MOVES (counter-clockwise from +x).
 _DX = np.array([1, 1, 0, -1, -1, -1, 0, 1], np.int64)
@@ -227,15 +282,35 @@ def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, ne
         by_distance = np.argsort(near_d2)
         near[:n_near] = near[:n_near][by_distance]
         near_d2 = near_d2[by_distance]
+        # No pixel of s within (D - sqrt 2) / 2 of it can leave, D being the distance to
+        # the nearest other site: |p - u| >= D - |p - s| >= |p - s| + sqrt 2.  That disk
+        # (all of it s's) is skipped, row by row.
+        safe = -1.0
+        if n_near > 0:
+            safe = 0.5 * (math.sqrt(near_d2[0]) - _REACH) - 1e-6
+        safe2 = safe * safe if safe > 0.0 else -1.0
         # Candidate pixels: those that can change owner under some move.
         n_cand = 0
         n_read = 0
-        last = -1
+        if reads.shape[0] > 0:
+            n_read = _note(reads, 0, s)
+        last = s
         edge = False
         for y in range(y0, y1):
             row = y * width
             on_y_edge = (y == y0 and y0 > 0) or (y == y1 - 1 and y1 < height)
+            skip_a = x1
+            skip_b = x1
+            dy2 = (y - sy) * (y - sy)
+            if dy2 <= safe2:
+                half = int(math.sqrt(safe2 - dy2))
+                while half * half > safe2 - dy2:  # rounding: keep (x - sx)^2 <= safe2 - dy2
+                    half -= 1
+                skip_a = max(sx - half, x0)
+                skip_b = min(sx + half + 1, x1)
             for x in range(x0, x1):
+                if skip_a <= x < skip_b:
+                    continue
                 p = row + x
                 own = labels[p]
                 if reads.shape[0] > 0 and own != last and n_read >= 0:

@@ -287,19 +287,6 @@ def _batches(xy: np.ndarray, active: np.ndarray, rng: np.random.Generator) -> li
     return groups
 
 
-def requeue(pending: list[np.ndarray], retry: np.ndarray) -> None:
-    """Put retried sites into the next group; its overlap check keeps that exact (numpy).
-
-    The GL backend instead evaluates the rest of a group again before the next one, which
-    keeps the groups' order (see :mod:`vitrail.gl._local`).
-    """
-    if len(retry):
-        if pending:
-            pending[0] = np.r_[pending[0], retry]
-        else:
-            pending.append(retry)
-
-
 @dataclass
 class _Moves:
     """One group's evaluation: per site its best move, per candidate pixel its change.
@@ -325,6 +312,40 @@ class _Moves:
     kk: int
 
 
+@dataclass
+class _Evaluation:
+    """A chunk of a group evaluated by :meth:`_LocalStep._evaluate`.
+
+    ``pos`` are its sites' places in the group; ``window`` (nb, 4) their windows (y0, y1,
+    x0, x1); ``read_site, read_cell`` pair a site (index in the chunk) with a cell its
+    evaluation read, ``mod_site, mod_cell`` with a cell its best move changes and
+    ``chg_site, chg_pix`` with a pixel it relabels.
+    """
+
+    pos: np.ndarray
+    gain: np.ndarray
+    at_edge: np.ndarray
+    window: np.ndarray
+    read_site: np.ndarray
+    read_cell: np.ndarray
+    mod_site: np.ndarray
+    mod_cell: np.ndarray
+    chg_site: np.ndarray
+    chg_pix: np.ndarray
+    moves: _Moves
+    mover_sums: tuple
+    other_sums: tuple
+    cs: np.ndarray | None
+
+    def first_dirty(self, dirty: np.ndarray) -> np.ndarray:
+        """Per site, the least of ``dirty`` (H, W) over its window."""
+        y0, y1, x0, x1 = self.window.T
+        h, w = int((y1 - y0).max()), int((x1 - x0).max())
+        yw = np.minimum(y0[:, None] + np.arange(h), dirty.shape[0] - 1)
+        xw = np.minimum(x0[:, None] + np.arange(w), dirty.shape[1] - 1)
+        return dirty[yw[:, :, None], xw[:, None, :]].min(axis=(1, 2))
+
+
 class _LocalStep:
     """Exact one-site-at-a-time optimisation, evaluated for independent groups together."""
 
@@ -343,6 +364,7 @@ class _LocalStep:
         self.conflicts = 0
         self.grow = np.zeros(self.n, np.int64)  # extra window margin, per site
         self.scratch = np.full(self.n, np.iinfo(np.int64).max, np.int64)
+        self.dirty = np.full((h, w), np.iinfo(np.int64).max, np.int64)
         self.grown = 0
 
     def boxes(self) -> np.ndarray:
@@ -354,28 +376,113 @@ class _LocalStep:
         np.clip(out[:, 2:4], 0, self.w, out=out[:, 2:4])
         return out
 
-    def run_group(
-        self, sites: np.ndarray, boxes: np.ndarray, next_active: np.ndarray
-    ) -> np.ndarray:
-        """Evaluate and apply the best move of each site; returns the sites to retry."""
+    def run_group(self, sites: np.ndarray, boxes: np.ndarray, next_active: np.ndarray) -> None:
+        """Move the sites of a group as if one by one, in order (the canonical order of
+        :func:`vitrail._kernels.local_sweep`).
+
+        All are evaluated at once; then, in order, each evaluation stands unless an
+        earlier move changed what it read: a pixel of its window, or a cell in its table
+        (its own, its neighbours, the owners of pixels it may claim).  The first site whose
+        evaluation fell is evaluated again alone, and so on.
+        """
         if len(sites) == 0:
-            return sites
+            return
+        g = len(sites)
+        big = np.iinfo(np.int64).max
+        chunks = self._evaluate_group(sites, boxes)
+        gain = np.empty(g)
+        at_edge = np.zeros(g, bool)
+        win = np.empty((g, 4), np.int64)  # y0, y1, x0, x1 of each site's window
+        for c in chunks:
+            gain[c.pos], at_edge[c.pos], win[c.pos] = c.gain, c.at_edge, c.window
+        movers = (gain < -min_gain(self.energy, self.floor)) & ~at_edge
+        read_pos = np.concatenate([c.pos[c.read_site] for c in chunks])
+        read_cell = np.concatenate([c.read_cell for c in chunks])
+        mod_pos = np.concatenate([c.pos[c.mod_site] for c in chunks])
+        mod_cell = np.concatenate([c.mod_cell for c in chunks])
+        chg_pos = np.concatenate([c.pos[c.chg_site] for c in chunks])
+        chg_pix = np.concatenate([c.chg_pix for c in chunks])
+        keep, keep_chg = movers[mod_pos], movers[chg_pos]
+        mod_pos, mod_cell = mod_pos[keep], mod_cell[keep]
+        chg_pos, chg_pix = chg_pos[keep_chg], chg_pix[keep_chg]
+        # Stale if an earlier mover (as first evaluated) changes a cell it read ...
+        first = self.scratch
+        np.minimum.at(first, mod_cell, mod_pos)
+        bad = at_edge.copy()
+        bad[read_pos[first[read_cell] < read_pos]] = True
+        first[mod_cell] = big
+        # ... or a pixel of its window.
+        dirty = self.dirty
+        np.minimum.at(dirty.reshape(-1), chg_pix, chg_pos)
+        for c in chunks:
+            bad[c.pos[c.first_dirty(dirty) < c.pos]] = True
+        dirty.reshape(-1)[chg_pix] = big
+        self.conflicts += int(bad.sum())
+        cur = 0
+        while True:
+            rest = np.flatnonzero(bad[cur:])
+            stop = cur + int(rest[0]) if len(rest) else g
+            for c in chunks:
+                apply = movers[c.pos] & (c.pos >= cur) & (c.pos < stop)
+                if apply.any():
+                    next_active[self._apply(c, apply)] = True
+            if stop == g:
+                return
+            done = self._alone(sites[stop], boxes, next_active)
+            if done is not None:  # later sites that read what it changed go again
+                cells, (y0, y1, x0, x1) = done
+                later = read_pos > stop
+                bad[read_pos[later & np.isin(read_cell, cells)]] = True
+                overlap = (win[:, 0] < y1) & (win[:, 1] > y0) & (win[:, 2] < x1) & (win[:, 3] > x0)
+                overlap[: stop + 1] = False
+                bad |= overlap
+            cur = stop + 1
+
+    def _evaluate_group(self, sites: np.ndarray, boxes: np.ndarray) -> list[_Evaluation]:
+        """Evaluations of the sites, in chunks of similar window sizes (``pos``: their
+        places in ``sites``)."""
         extent = np.maximum(boxes[sites, 1] - boxes[sites, 0], boxes[sites, 3] - boxes[sites, 2])
         # Pad windows to a common size per size class, so big cells do not inflate small ones.
         size_class = np.ceil(np.log2(extent + 2 * MARGIN)).astype(np.int64)
-        retry = []
+        chunks = []
         for cls in np.unique(size_class):
-            part = sites[size_class == cls]
+            pos = np.flatnonzero(size_class == cls)
             # Bound the memory of one evaluation: about WINDOW_PIXELS window pixels.
-            per_site = float(2.0**cls) ** 2
-            chunk = max(1, int(WINDOW_PIXELS // per_site))
-            for start in range(0, len(part), chunk):
-                retry.append(
-                    self._evaluate_and_apply(part[start : start + chunk], boxes, next_active)
-                )
-        return np.concatenate(retry)
+            chunk = max(1, int(WINDOW_PIXELS // float(2.0**cls) ** 2))
+            for start in range(0, len(pos), chunk):
+                part = pos[start : start + chunk]
+                chunks.append(self._evaluate(sites[part], boxes, part))
+        return chunks
 
-    def _evaluate_and_apply(self, sites, boxes, next_active):
+    def _alone(self, s: int, boxes: np.ndarray, next_active: np.ndarray):
+        """Evaluate site ``s`` alone (its window grown until it holds the cell) and apply
+        its move; returns the cells and the box of pixels it changed, or None."""
+        one = np.array([s], np.int64)
+        while True:
+            c = self._evaluate(one, boxes, np.zeros(1, np.int64))
+            if not c.at_edge[0]:
+                break
+            self._grow(one, boxes)
+        if not c.gain[0] < -min_gain(self.energy, self.floor):
+            return None
+        cells = self._apply(c, np.ones(1, bool))
+        next_active[cells] = True
+        pix = c.chg_pix
+        py, px = pix // self.w, pix % self.w
+        if len(pix) == 0:
+            return cells, (0, 0, 0, 0)
+        return cells, (int(py.min()), int(py.max()) + 1, int(px.min()), int(px.max()) + 1)
+
+    def _grow(self, sites: np.ndarray, boxes: np.ndarray) -> None:
+        """Windows too small for their cells (grown, or long and thin): larger ones."""
+        boxes[sites] += np.array([-MARGIN, MARGIN, -MARGIN, MARGIN])
+        self.grow[sites] += MARGIN  # long thin cells stay so: keep it next sweep
+        np.clip(boxes[:, 0:2], 0, self.h, out=boxes[:, 0:2])
+        np.clip(boxes[:, 2:4], 0, self.w, out=boxes[:, 2:4])
+        self.grown += len(sites)
+
+    def _evaluate(self, sites: np.ndarray, boxes: np.ndarray, pos: np.ndarray) -> _Evaluation:
+        """Every site's best move against the current state, which it leaves unchanged."""
         st, ref = self.s, self.s.ref
         h, w, n = self.h, self.w, self.n
         labels, xy = st.labels, st.xy
@@ -410,9 +517,9 @@ class _LocalStep:
         dl = np.sqrt(dl2.astype(np.float32))
         joinable = other & (ds < dl + 1.5)
         # An earlier site's move in the same group can move a pixel's owner by sqrt 2 and
-        # so make it joinable: the owners of those pixels count as read (see the overlap
-        # check below), with twice the margin.
-        claimable = other & (ds < dl + 2.9)
+        # so make it joinable: the owners of those pixels count as read (see
+        # :meth:`run_group`), with the margin and sqrt 2 more.
+        claimable = other & (ds < dl + 3.0)
         del ds, lc, dl2, dl
         # Candidates on a window edge that is not the image border: the window is too small.
         cand = claimable | inner
@@ -521,50 +628,31 @@ class _LocalStep:
         dE = dE.reshape(nb, 8)
         dE[~valid] = np.inf
         best_j, gain = best_moves(dE, self.tie)
-        take = gain < -min_gain(self.energy, self.floor)
-
-        # Window too small for the cell (it grew, or is long and thin): retry, larger.
-        boxes[sites[at_edge]] += np.array([-MARGIN, MARGIN, -MARGIN, MARGIN])
-        self.grow[sites[at_edge]] += MARGIN  # long thin cells stay so: keep it next sweep
-        np.clip(boxes[:, 0:2], 0, h, out=boxes[:, 0:2])
-        np.clip(boxes[:, 2:4], 0, w, out=boxes[:, 2:4])
-        # Overlap check, as if the sites were taken one by one in order: a site's
-        # evaluation stands unless a cell it read (its own or one in its table) is changed
-        # by an earlier site's move in this group.
+        # What each site's evaluation read (cells), and what its move would change.
         ck, cr, cc = np.nonzero(claimable & ~touch)
-        claim_cell = np.r_[sites, nbr, lw[ck, cr, cc]]
-        claim_site = np.r_[np.arange(nb), nbr_site, ck]
-        movers = take & ~at_edge
-        chosen = movers[k[pi]] & (jj == best_j[k[pi]])
+        chosen = jj == best_j[k[pi]]
         cp = pi[chosen]
-        mod_cell = np.r_[sites[movers], table[k[cp], slot[cp]]]
-        mod_site = np.r_[np.nonzero(movers)[0], k[cp]]
-        first_mod = self.scratch
-        np.minimum.at(first_mod, mod_cell, mod_site)
-        stale = np.zeros(nb, bool)
-        stale[claim_site[first_mod[claim_cell] < claim_site]] = True
-        first_mod[mod_cell] = big
-        self.conflicts += int(stale.sum())
-        self.grown += int(at_edge.sum())
-        apply = movers & ~stale
-        if apply.any():
-            self._apply(
-                _Moves(sites, best_j, gain, tx, ty, k, pi, jj, sign, px, py, slot, table, kk),
-                apply,
-                (Wn, Sn, Qn, es_new),
-                (Wo, So, Qo, eo_new, touched),
-                cs,
-            )
-            applied = apply[mod_site]
-            next_active[mod_cell[applied]] = True  # changed cells may now have better moves
-        return sites[stale | at_edge]
+        return _Evaluation(
+            pos=pos,
+            gain=gain,
+            at_edge=at_edge,
+            window=np.c_[y0, y0 + hb, x0, x0 + wb],
+            read_site=np.r_[np.arange(nb), nbr_site, ck],
+            read_cell=np.r_[sites, nbr, lw[ck, cr, cc]],
+            mod_site=np.r_[np.arange(nb), k[cp]],
+            mod_cell=np.r_[sites, table[k[cp], slot[cp]]],
+            chg_site=k[cp],
+            chg_pix=(py[cp] * w + px[cp]).astype(np.int64),
+            moves=_Moves(sites, best_j, gain, tx, ty, k, pi, jj, sign, px, py, slot, table, kk),
+            mover_sums=(Wn, Sn, Qn, es_new),
+            other_sums=(Wo, So, Qo, eo_new, touched),
+            cs=cs,
+        )
 
-    def _apply(self, mv: _Moves, apply, mover_sums, other_sums, cs) -> None:
-        """Commit the chosen moves: labels, sums, energies, positions, colours.
-
-        ``mover_sums`` are the moving cells' new (W, S, Q, E) per (site, move);
-        ``other_sums`` the other cells' new (W, S, Q, E, touched) per (site, move, slot).
-        """
+    def _apply(self, ev: _Evaluation, apply: np.ndarray) -> np.ndarray:
+        """Commit the chosen moves of the sites ``apply`` of ``ev``: labels, sums, energies,
+        positions, colours, boxes.  Returns the cells that changed."""
+        mv, cs = ev.moves, ev.cs
         st, ref = self.s, self.s.ref
         W, S, Q = st.stats.W, st.stats.S, st.stats.Q
         xy = st.xy
@@ -575,10 +663,10 @@ class _LocalStep:
         st.labels.reshape(-1)[mv.py[cp] * self.w + mv.px[cp]] = newlab
         ga = np.nonzero(apply)[0] * 8 + mv.best_j[apply]
         moved = mv.sites[apply]
-        Wn, Sn, Qn, es_new = mover_sums
+        Wn, Sn, Qn, es_new = ev.mover_sums
         W[moved], S[moved], Q[moved] = Wn[ga], Sn[ga], Qn[ga]
         st.cell_e[moved] = es_new[ga]
-        Wo, So, Qo, eo_new, touched = other_sums
+        Wo, So, Qo, eo_new, touched = ev.other_sums
         go = (ga[:, None] * mv.kk + np.arange(mv.kk)[None, :]).reshape(-1)
         go = go[touched[go]]
         co = np.repeat(mv.table, 8, axis=0).reshape(-1)[go]
@@ -598,6 +686,7 @@ class _LocalStep:
                 W[changed], S[changed], fallback=ref.site_colors(xy[changed])
             )
         self.moves += len(moved)
+        return np.r_[moved, co]
 
 
 def local_step(
@@ -646,11 +735,16 @@ def _local_compiled(
     steadiness: float = 0.0,
     active: np.ndarray | None = None,
 ) -> tuple[State, dict]:
-    """The local step with :func:`vitrail._kernels.local_sweep`: one call a sweep.
+    """The local step with the compiled loops of :mod:`vitrail._kernels`.
 
     Each sweep takes the sites whose cells changed in the last one (all, at first) and
     moves each before the next is evaluated, in the order of the groups of
-    :func:`_batches` (seeded): the GL backend's local step takes them in that order too.
+    :func:`_batches` (seeded): the canonical order, which the numpy code and the GL
+    backend follow too.  A group's sites are evaluated at once on all threads
+    (:func:`vitrail._kernels.evaluate_sites`), then applied in order
+    (:func:`vitrail._kernels.walk_group`), a site whose evaluation an earlier move made
+    stale being evaluated again: the result is that of :func:`vitrail._kernels.local_sweep`
+    whatever the number of threads.
     """
     h, w = state.labels.shape
     xy = state.xy
@@ -665,20 +759,35 @@ def _local_compiled(
     tie = tie_tolerance(ref, n)
     active = np.ones(n, bool) if active is None else active.copy()
     rng = np.random.default_rng(seed)
-    moves = evaluations = regrown = done = 0
+    changed = np.zeros(n, np.int64)  # the group (stamp) that last changed a cell ...
+    moved = np.zeros(n, np.int64)  # ... or moved a site
+    stamp = 0
+    paper = state.rule == "paper"
+    shared = (
+        labels, w, xy, occ, box, grid.head, grid.nxt, grid.size, grid.gw, grid.gh,
+        ref.color, ref.w, ref.wc, ref.q, st.W, st.S, st.Q, state.colors, state.cell_e,
+        paper,
+    )  # fmt: skip
+    moves = evaluations = again = regrown = done = 0
     for sweep in range(sweeps):
         report("local step", sweep / max(sweeps, 1))
         start = energy
-        groups = _batches(xy, active, rng)
-        order = np.concatenate(groups) if groups else np.zeros(0, np.int64)
+        floor = move_floor(start, n, steadiness)
         touched = np.zeros(n, bool)
-        energy, m, e, g = _kernels.local_sweep(
-            order, labels, w, xy, occ, box, grid.head, grid.nxt, grid.size, grid.gw,
-            grid.gh, ref.color, ref.w, ref.wc, ref.q, st.W, st.S, st.Q, state.colors,
-            state.cell_e, state.rule == "paper", energy, tie, touched,
-            move_floor(start, n, steadiness),
-        )  # fmt: skip
-        moves, evaluations, regrown = moves + m, evaluations + e, regrown + g
+        for sites in _batches(xy, active, rng):
+            stamp += 1
+            out = _GroupResults(len(sites))
+
+            def task(a, b, sites=sites, out=out):
+                _kernels.evaluate_sites(sites, a, b, *shared, tie, *out.arrays())
+
+            _kernels.in_parallel(task, len(sites))
+            energy, m, e, g = _kernels.walk_group(
+                sites, *out.arrays()[:9], stamp, changed, moved, *shared, energy, tie,
+                touched, floor,
+            )  # fmt: skip
+            moves, evaluations, again = moves + m, evaluations + len(sites), again + e
+            regrown += g + int(out.regrown.sum())
         done = sweep + 1
         active = touched
         if not active.any() or start <= 0 or (start - energy) / start < tolerance:
@@ -688,10 +797,33 @@ def _local_compiled(
         "sweeps": done,
         "moves": moves,
         "evaluations": evaluations,
-        "retried_stale": 0,
+        "retried_stale": again,
         "retried_grown": regrown,
         "predicted_energy": energy,
     }
+
+
+class _GroupResults:
+    """What :func:`vitrail._kernels.evaluate_sites` leaves per site of a group."""
+
+    def __init__(self, nb: int) -> None:
+        keep, reads = _kernels._KEEP_CHANGES, _kernels._KEEP_READS
+        self.best = np.empty(nb, np.int64)
+        self.gain = np.empty(nb)
+        self.n_chg = np.empty(nb, np.int64)
+        self.chg_pix = np.empty((nb, keep), np.int64)
+        self.chg_other = np.empty((nb, keep), np.int64)
+        self.n_near = np.empty(nb, np.int64)
+        self.near = np.empty((nb, reads), np.int64)
+        self.n_read = np.empty(nb, np.int64)
+        self.reads = np.empty((nb, reads), np.int64)
+        self.regrown = np.zeros(nb, np.int64)
+
+    def arrays(self) -> tuple:
+        return (
+            self.best, self.gain, self.n_chg, self.chg_pix, self.chg_other, self.n_near,
+            self.near, self.n_read, self.reads, self.regrown,
+        )  # fmt: skip
 
 
 def _local_numpy(
@@ -714,9 +846,8 @@ def _local_numpy(
         step.floor = move_floor(start, step.n, steadiness)
         boxes = step.boxes()
         next_active = np.zeros(step.n, bool)
-        pending = _batches(state.xy, active, rng)
-        while pending:
-            requeue(pending, step.run_group(pending.pop(0), boxes, next_active))
+        for sites in _batches(state.xy, active, rng):
+            step.run_group(sites, boxes, next_active)
         done = sweep + 1
         active = next_active
         if not active.any() or start <= 0 or (start - step.energy) / start < tolerance:

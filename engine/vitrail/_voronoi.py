@@ -45,9 +45,9 @@ class VoronoiBackend(Protocol):
 class CpuBackend:
     """Exact labels on the CPU.
 
-    With numba, :func:`compiled_labels` (a grid of sites; the tie rule costs nothing, so
-    ``exact_ties`` is always honoured).  Without it, scipy's Euclidean distance transform,
-    then the tie rule applied unless ``exact_ties`` is False.
+    With numba, :func:`compiled_labels` (a grid of sites; the tie rule costs nothing).
+    Without it, scipy's Euclidean distance transform, then the tie rule.  Both honour the
+    tie rule always, ``exact_ties`` False included, so both give the same labels.
     """
 
     name = "cpu"
@@ -67,7 +67,9 @@ class CpuBackend:
         )
         labels = owner[nearest[0], nearest[1]]
         del nearest
-        return apply_tie_rule(labels, xy) if exact_ties else labels
+        # Ties follow the rule even where ``exact_ties`` is False: the compiled labels
+        # do (at no cost), and the same sites must give the same mosaic either way.
+        return apply_tie_rule(labels, xy)
 
 
 def compiled_labels(xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
