@@ -237,16 +237,17 @@ def _energy_of(w, s0, s1, s2, q, c0, c1, c2, channels, paper):
 
 
 @_jit
-def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, near, reads):
+def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, near, reads,
+          win):  # fmt: skip
     """Candidate pixels of site ``s`` (see the module docstring), into ``cands``.
 
     ``cands`` is (pixel, inside s, other cell, its squared distance) and ``near`` gets the
-    sites within reach (and 1.5 px more: they are what the evaluation reads of other
-    sites' positions).  With ``reads`` (a (cells,) array; length 0 for none) it also gets
-    the cells whose pixels or sums the evaluation reads: every label of the window and
-    the other cell of every pixel that may leave s.  Returns (candidates, sites near,
-    cells read, window regrowths); a negative count means its array was too small
-    (candidates: minus the pixels needed; the others: -1), and nothing else is valid.
+    sites within reach and 1.5 px more (a site farther away cannot come within reach in
+    one move).  With ``reads`` (a (cells,) array; length 0 for none) it also gets every
+    label of the window, whose sites' positions the evaluation reads too, and ``win``
+    the window (y0, y1, x0, x1).  Returns (candidates, sites near, labels, window
+    regrowths); a negative count means its array was too small (candidates: minus the
+    pixels needed; the others: -1), and nothing else is valid.
     """
     c_pix, c_inner, c_other, c_d2o = cands
     sx = xy[s, 0]
@@ -336,8 +337,6 @@ def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, ne
                     c_inner[n_cand] = True
                     c_other[n_cand] = bo
                     c_d2o[n_cand] = bd
-                    if reads.shape[0] > 0 and n_read >= 0:
-                        n_read = _note(reads, n_read, bo)
                 else:
                     ox = xy[own, 0] - x
                     oy = xy[own, 1] - y
@@ -352,6 +351,7 @@ def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, ne
                 if on_y_edge or (x == x0 and x0 > 0) or (x == x1 - 1 and x1 < width):
                     edge = True
         if not edge:
+            win[0], win[1], win[2], win[3] = y0, y1, x0, x1
             return n_cand, n_near, n_read, regrown
         margin += _MARGIN
         regrown += 1
@@ -592,17 +592,20 @@ def _apply(s, j, n, pix, other, work, labels, width, xy, occ, box, head, nxt, gs
 
 
 @_jit
-def _evaluate(s, cands, work, near, reads, labels, width, height, xy, occ, box, head, nxt,
-              gsize, gw, gh, color, refs, W, S, Q, colors, cell_e, paper, tie):  # fmt: skip
+def _evaluate(s, cands, work, near, reads, win, labels, width, height, xy, occ, box, head,
+              nxt, gsize, gw, gh, color, refs, W, S, Q, colors, cell_e, paper,
+              tie):  # fmt: skip
     """Scan and evaluate site ``s``, growing the scratch arrays as needed.
 
     Returns (move, its change, changes of that move in ``work``'s first two arrays or -1,
-    sites near, cells read or -1, regrowths, cands, work, near): the arrays may be new.
+    candidates, sites near, labels of the window or -1, regrowths, cands, work, near): the
+    arrays may be new.
     """
     while True:
         n_cand, n_near, n_read, regrown = _scan(
-            s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, near, reads
-        )
+            s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, near, reads,
+            win,
+        )  # fmt: skip
         if n_cand < 0:
             cands, work = _work(-2 * n_cand)
         elif n_near < 0:
@@ -615,7 +618,7 @@ def _evaluate(s, cands, work, near, reads, labels, width, height, xy, occ, box, 
     if j >= 0:
         n = _changes(s, xy[s, 0] + _DX[j], xy[s, 1] + _DY[j], n_cand, cands, width,
                      work[0], work[1])  # fmt: skip
-    return j, d, n, n_near, n_read, regrown, cands, work, near
+    return j, d, n, n_cand, n_near, n_read, regrown, cands, work, near
 
 
 @_jit
@@ -636,6 +639,7 @@ def local_sweep(order, labels, width, xy, occ, box, head, nxt, gsize, gw, gh, co
     cands, work = _work(4096)
     near = np.empty(256, np.int64)
     no_reads = np.empty(0, np.int64)
+    win = np.empty(4, np.int64)
     refs = (wt, wc, q)
     moves = 0
     evaluations = 0
@@ -643,9 +647,9 @@ def local_sweep(order, labels, width, xy, occ, box, head, nxt, gsize, gw, gh, co
     for idx in range(order.shape[0]):
         s = order[idx]
         evaluations += 1
-        j, d, n, _, _, g, cands, work, near = _evaluate(
-            s, cands, work, near, no_reads, labels, width, height, xy, occ, box, head, nxt,
-            gsize, gw, gh, color, refs, W, S, Q, colors, cell_e, paper, tie,
+        j, d, n, _, _, _, g, cands, work, near = _evaluate(
+            s, cands, work, near, no_reads, win, labels, width, height, xy, occ, box, head,
+            nxt, gsize, gw, gh, color, refs, W, S, Q, colors, cell_e, paper, tie,
         )  # fmt: skip
         regrown += g
         if j < 0 or not d < -max(1e-12 * max(energy, 1e-12), floor):
@@ -657,7 +661,7 @@ def local_sweep(order, labels, width, xy, occ, box, head, nxt, gsize, gw, gh, co
     return energy, moves, evaluations, regrown
 
 
-#: Per site of a group, the most changed pixels and read cells and sites the parallel
+#: Per site of a group, the most changed pixels, sites and cells read the parallel
 #: evaluation keeps; a site with more is evaluated again when its turn comes.
 _KEEP_CHANGES = 384
 _KEEP_READS = 96
@@ -666,24 +670,28 @@ _KEEP_READS = 96
 @_jit
 def evaluate_sites(sites, start, stop, labels, width, xy, occ, box, head, nxt, gsize, gw, gh,
                    color, wt, wc, q, W, S, Q, colors, cell_e, paper, tie, best, gain, n_chg,
-                   chg_pix, chg_other, n_near, near_out, n_read, reads_out,
+                   chg_pix, chg_other, n_pos, pos_out, n_sums, sums_out, win_out,
                    regrown):  # fmt: skip
     """Evaluate ``sites[start:stop]`` against the current state, changing nothing in it.
 
     Per site i: its move ``best[i]`` (-1: none) and change ``gain[i]``, that move's
-    changed pixels (``n_chg[i]`` of ``chg_pix[i], chg_other[i]``; -1: too many), the sites
-    near it (``n_near``, ``near_out``) and the cells it read (``n_read``, ``reads_out``;
-    -1: too many).  Pure in its inputs, so ranges may run on several threads at once.
+    changed pixels (``n_chg[i]`` of ``chg_pix[i], chg_other[i]``; -1: too many), and what
+    the evaluation read: the sites whose positions it used (``n_pos``, ``pos_out``: those
+    near it and those of its window's labels), the cells whose sums it used (``n_sums``,
+    ``sums_out``: its own and every candidate pixel's other cell) and the pixels of its
+    window (``win_out``); -1: too many to keep.  Pure in its inputs, so ranges may run on
+    several threads at once.
     """
     height = labels.shape[0] // width
     cands, work = _work(4096)
     near = np.empty(256, np.int64)
-    reads = np.empty(reads_out.shape[1], np.int64)
+    reads = np.empty(pos_out.shape[1], np.int64)
+    win = np.empty(4, np.int64)
     refs = (wt, wc, q)
     for i in range(start, stop):
         s = sites[i]
-        j, d, n, nn, nr, g, cands, work, near = _evaluate(
-            s, cands, work, near, reads, labels, width, height, xy, occ, box, head, nxt,
+        j, d, n, nc, nn, nr, g, cands, work, near = _evaluate(
+            s, cands, work, near, reads, win, labels, width, height, xy, occ, box, head, nxt,
             gsize, gw, gh, color, refs, W, S, Q, colors, cell_e, paper, tie,
         )  # fmt: skip
         best[i] = j
@@ -693,54 +701,101 @@ def evaluate_sites(sites, start, stop, labels, width, xy, occ, box, head, nxt, g
         for c in range(max(n_chg[i], 0)):
             chg_pix[i, c] = work[0][c]
             chg_other[i, c] = work[1][c]
-        n_near[i] = nn if nn <= near_out.shape[1] else -1
-        for c in range(max(n_near[i], 0)):
-            near_out[i, c] = near[c]
-        n_read[i] = nr
-        for c in range(max(nr, 0)):
-            reads_out[i, c] = reads[c]
+        # Positions: the sites near, then the window's labels.
+        m = 0
+        if nr < 0 or nn + nr > pos_out.shape[1]:
+            m = -1
+        else:
+            for c in range(nn):
+                pos_out[i, m] = near[c]
+                m += 1
+            for c in range(nr):
+                pos_out[i, m] = reads[c]
+                m += 1
+        n_pos[i] = m
+        # Sums: its own cell's and the candidates' other cells'.
+        m = 1
+        sums_out[i, 0] = s
+        c_other = cands[2]
+        last = s
+        for c in range(nc):
+            o = c_other[c]
+            if o != last and m >= 0:
+                m = _note(sums_out[i], m, o)
+                last = o
+        n_sums[i] = m
+        for c in range(4):
+            win_out[i, c] = win[c]
+
+
+#: Blocks of 2^_BLOCK_SHIFT pixels square mark where pixels were relabelled.
+_BLOCK_SHIFT = 3
+_BLOCK = 1 << _BLOCK_SHIFT
+
+
+def dirty_maps(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Zeroed ``dirty`` (per pixel) and ``dirty_blocks`` arrays for :func:`walk_group`."""
+    blocks = ((height + _BLOCK - 1) >> _BLOCK_SHIFT) * ((width + _BLOCK - 1) >> _BLOCK_SHIFT)
+    return np.zeros(height * width, np.int64), np.zeros(blocks, np.int64)
 
 
 @_jit
-def walk_group(sites, best, gain, n_chg, chg_pix, chg_other, n_near, near_out, n_read,
-               reads_out, stamp, changed, moved, labels, width, xy, occ, box, head, nxt,
-               gsize, gw, gh, color, wt, wc, q, W, S, Q, colors, cell_e, paper, energy, tie,
-               touched, floor):  # fmt: skip
-    """Apply the moves of a group evaluated by :func:`evaluate_sites`, in order, exactly
-    as :func:`local_sweep` would: a site whose evaluation read a cell that an earlier
-    move of the group changed (``changed[c] == stamp``), or a site that moved
-    (``moved``), is evaluated again first.
+def _window_dirty(win, dirty, dirty_blocks, width, stamp):
+    """Whether a pixel of the window ``win`` (y0, y1, x0, x1) has ``dirty == stamp``:
+    blocks first, then the pixels of the marked blocks."""
+    blocks_w = (width + _BLOCK - 1) >> _BLOCK_SHIFT
+    y0, y1, x0, x1 = win[0], win[1], win[2], win[3]
+    for by in range(y0 >> _BLOCK_SHIFT, ((y1 - 1) >> _BLOCK_SHIFT) + 1):
+        for bx in range(x0 >> _BLOCK_SHIFT, ((x1 - 1) >> _BLOCK_SHIFT) + 1):
+            if dirty_blocks[by * blocks_w + bx] != stamp:
+                continue
+            for y in range(max(by << _BLOCK_SHIFT, y0), min((by + 1) << _BLOCK_SHIFT, y1)):
+                row = y * width
+                for x in range(max(bx << _BLOCK_SHIFT, x0), min((bx + 1) << _BLOCK_SHIFT, x1)):
+                    if dirty[row + x] == stamp:
+                        return True
+    return False
 
-    Every read is recorded: the labels of the site's window and its pixels' other cells
-    (pixels and sums) and the sites within its reach and 1.5 px more (positions; a site
-    farther away cannot come within reach in one move).  Returns (energy, moves,
-    re-evaluations, regrowths of those).
+
+@_jit
+def walk_group(sites, best, gain, n_chg, chg_pix, chg_other, n_pos, pos_out, n_sums,
+               sums_out, win_out, stamp, changed, moved, dirty, dirty_blocks, labels, width,
+               xy, occ, box, head, nxt, gsize, gw, gh, color, wt, wc, q, W, S, Q, colors,
+               cell_e, paper, energy, tie, touched, floor):  # fmt: skip
+    """Apply the moves of a group evaluated by :func:`evaluate_sites`, in order, exactly
+    as :func:`local_sweep` would: a site is evaluated again first where an earlier move
+    of the group changed what its evaluation read, a site's position (``moved[u] ==
+    stamp``), a cell's sums (``changed``) or a pixel's label in its window (``dirty``,
+    flat H*W, and ``dirty_blocks``, the same per block of pixels, see
+    :func:`_window_dirty`).  Returns (energy, moves, re-evaluations, regrowths of those).
     """
     height = labels.shape[0] // width
     cands, work = _work(4096)
     near = np.empty(256, np.int64)
     no_reads = np.empty(0, np.int64)
+    win = np.empty(4, np.int64)
     refs = (wt, wc, q)
     moves = 0
     again = 0
     regrown = 0
     for i in range(sites.shape[0]):
         s = sites[i]
-        fresh = n_chg[i] < 0 and best[i] >= 0
-        fresh = fresh or n_near[i] < 0 or n_read[i] < 0
-        for c in range(max(n_read[i], 0)):
+        fresh = (n_chg[i] < 0 and best[i] >= 0) or n_pos[i] < 0 or n_sums[i] < 0
+        for c in range(max(n_sums[i], 0)):
             if fresh:
                 break
-            fresh = changed[reads_out[i, c]] == stamp
-        for c in range(max(n_near[i], 0)):
+            fresh = changed[sums_out[i, c]] == stamp
+        for c in range(max(n_pos[i], 0)):
             if fresh:
                 break
-            fresh = moved[near_out[i, c]] == stamp
+            fresh = moved[pos_out[i, c]] == stamp
+        if not fresh:
+            fresh = _window_dirty(win_out[i], dirty, dirty_blocks, width, stamp)
         if fresh:
             again += 1
-            j, d, n, _, _, g, cands, work, near = _evaluate(
-                s, cands, work, near, no_reads, labels, width, height, xy, occ, box, head,
-                nxt, gsize, gw, gh, color, refs, W, S, Q, colors, cell_e, paper, tie,
+            j, d, n, _, _, _, g, cands, work, near = _evaluate(
+                s, cands, work, near, no_reads, win, labels, width, height, xy, occ, box,
+                head, nxt, gsize, gw, gh, color, refs, W, S, Q, colors, cell_e, paper, tie,
             )  # fmt: skip
             regrown += g
             pix, other = work[0], work[1]
@@ -757,6 +812,14 @@ def walk_group(sites, best, gain, n_chg, chg_pix, chg_other, n_near, near_out, n
         moved[s] = stamp
         for k in range(n_part):
             changed[partner[k]] = stamp
+        blocks_w = (width + _BLOCK - 1) >> _BLOCK_SHIFT
+        for c in range(n):
+            p = pix[c]
+            dirty[p] = stamp
+            py = p // width
+            dirty_blocks[(py >> _BLOCK_SHIFT) * blocks_w + ((p - py * width) >> _BLOCK_SHIFT)] = (
+                stamp
+            )
         energy += d
         moves += 1
     return energy, moves, again, regrown

@@ -760,7 +760,8 @@ def _local_compiled(
     active = np.ones(n, bool) if active is None else active.copy()
     rng = np.random.default_rng(seed)
     changed = np.zeros(n, np.int64)  # the group (stamp) that last changed a cell ...
-    moved = np.zeros(n, np.int64)  # ... or moved a site
+    moved = np.zeros(n, np.int64)  # ... or moved a site, or relabelled a pixel
+    dirty, dirty_blocks = _kernels.dirty_maps(h, w)
     stamp = 0
     paper = state.rule == "paper"
     shared = (
@@ -779,12 +780,12 @@ def _local_compiled(
             out = _GroupResults(len(sites))
 
             def task(a, b, sites=sites, out=out):
-                _kernels.evaluate_sites(sites, a, b, *shared, tie, *out.arrays())
+                _kernels.evaluate_sites(sites, a, b, *shared, tie, *out.arrays(), out.regrown)
 
             _kernels.in_parallel(task, len(sites))
             energy, m, e, g = _kernels.walk_group(
-                sites, *out.arrays()[:9], stamp, changed, moved, *shared, energy, tie,
-                touched, floor,
+                sites, *out.arrays(), stamp, changed, moved, dirty, dirty_blocks, *shared,
+                energy, tie, touched, floor,
             )  # fmt: skip
             moves, evaluations, again = moves + m, evaluations + len(sites), again + e
             regrown += g + int(out.regrown.sum())
@@ -813,16 +814,18 @@ class _GroupResults:
         self.n_chg = np.empty(nb, np.int64)
         self.chg_pix = np.empty((nb, keep), np.int64)
         self.chg_other = np.empty((nb, keep), np.int64)
-        self.n_near = np.empty(nb, np.int64)
-        self.near = np.empty((nb, reads), np.int64)
-        self.n_read = np.empty(nb, np.int64)
-        self.reads = np.empty((nb, reads), np.int64)
+        self.n_pos = np.empty(nb, np.int64)
+        self.pos = np.empty((nb, reads), np.int64)
+        self.n_sums = np.empty(nb, np.int64)
+        self.sums = np.empty((nb, reads), np.int64)
+        self.window = np.empty((nb, 4), np.int64)
         self.regrown = np.zeros(nb, np.int64)
 
     def arrays(self) -> tuple:
+        """Everything but ``regrown``, in the kernels' order."""
         return (
-            self.best, self.gain, self.n_chg, self.chg_pix, self.chg_other, self.n_near,
-            self.near, self.n_read, self.reads, self.regrown,
+            self.best, self.gain, self.n_chg, self.chg_pix, self.chg_other, self.n_pos,
+            self.pos, self.n_sums, self.sums, self.window,
         )  # fmt: skip
 
 
