@@ -246,3 +246,26 @@ def test_the_halved_optimisation_takes_every_pixel_layout(layout):
     out = vitrail.render(pattern, like=img)
     assert out.shape == img.shape and out.dtype == img.dtype
     assert (pattern.xy[:, 0] > 65).sum() > 30  # denser where the map is white
+
+
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("seed, tries", [(0, 24), (4, 24), (7, 2), (11, 1)])
+def test_the_compiled_pairing_is_the_numpy_one(monkeypatch, seed, tries):
+    compiled = _kernels.relocation_pairs
+    counts = []
+
+    def both(*args):
+        *inputs, used, sites, cands = args
+        twin = used.copy(), sites.copy(), cands.copy()
+        count = compiled(*args)
+        assert _relocate._relocation_pairs_numpy(*inputs, *twin) == count
+        np.testing.assert_array_equal(twin[0], used)
+        np.testing.assert_array_equal(twin[1][:count], sites[:count])
+        np.testing.assert_array_equal(twin[2][:count], cands[:count])
+        counts.append(count)
+        return count
+
+    monkeypatch.setattr(_kernels, "relocation_pairs", both)
+    monkeypatch.setattr(_relocate, "TRIES", tries)
+    _relocate.plan_round(_optimised_state(56, 72, seed), np.random.default_rng(seed))
+    assert counts and counts[0] > 0, "no pairs: the test would prove nothing"

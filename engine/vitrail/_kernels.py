@@ -3,9 +3,9 @@
 They serve five modules: :mod:`vitrail._voronoi` (``nearest_labels``),
 :mod:`vitrail._energy` (``cell_sums``), :mod:`vitrail._optimize` (``local_sweep``,
 ``estimate_moves``, ``greedy_colouring``), :mod:`vitrail._relocate` (``second_nearest``,
-``insertion_sums``, ``cell_candidates``) and :mod:`vitrail._lead` (``lead_blend``).  Each
-of those keeps its numpy code and asks :data:`AVAILABLE` which to run.  They stay in one
-module rather than beside the modules they serve, on purpose:
+``insertion_sums``, ``cell_candidates``, ``relocation_pairs``) and :mod:`vitrail._lead`
+(``lead_blend``).  Each of those keeps its numpy code and asks :data:`AVAILABLE` which to
+run.  They stay in one module rather than beside the modules they serve, on purpose:
 
 * one place chooses compiled or numpy (numba present, new enough, ``VITRAIL_NUMBA`` not
   0): the tests switch every kernel off at once with ``monkeypatch.setattr(_kernels,
@@ -80,6 +80,7 @@ __all__ = [
     "second_nearest",
     "insertion_sums",
     "cell_candidates",
+    "relocation_pairs",
 ]
 
 # The 8 moves, as in vitrail._optimize.MOVES (counter-clockwise from +x).
@@ -779,3 +780,165 @@ def cell_candidates(labels, err, race, chosen, best, best_at, centre):
                 if best_at[k, 1 + r] < 0 or v < best[k, 1 + r]:
                     best[k, 1 + r] = v
                     best_at[k, 1 + r] = p
+
+
+# --- relocation and labels, parallel -----------------------------------------------------
+
+
+@_jit
+def _cell_conflicts(s, box, labels, d2, slot, table, xs, ys, idx, count):
+    """Whether a pixel of cell ``s`` (within ``box``) would go to one of the ``count``
+    points ``(xs, ys)`` of indices ``idx`` instead of its nearest other site (squared
+    distance ``d2``, index ``table[s, slot]``): nearer, or as near with a lower index."""
+    width = labels.shape[1]
+    for y in range(box[0], box[1]):
+        for x in range(box[2], box[3]):
+            if labels[y, x] != s:
+                continue
+            p = y * width + x
+            dp = d2[p]
+            second = table[s, slot[p]]
+            for k in range(count):
+                dx = x - xs[k]
+                dy = y - ys[k]
+                dist = dx * dx + dy * dy
+                if dist < dp or (dist == dp and idx[k] < second):
+                    return True
+    return False
+
+
+@_jit
+def relocation_pairs(best_of_cell, by_cost, cost, gain, loser_ptr, loser_idx, table,
+                     receives, boxes, labels, d2, slot, xy, points, tries_max, used, sites,
+                     cands):  # fmt: skip
+    """The greedy pairing of a relocation round (:func:`vitrail._relocate.plan_round`):
+    per insertion ``m`` of ``best_of_cell`` (best first), the first of at most
+    ``tries_max`` cheapest deletions ``i`` (``by_cost``) that pays, changes cells disjoint
+    from every pair taken, and whose pixels no inserted point would take (nor this point
+    the pixels of a deleted cell).  Fills ``sites``, ``cands`` (and ``used``, the changed
+    cells); returns the number of pairs.
+
+    A deletion once taken, or whose cells meet ``used``, can never be taken later:
+    ``used`` only grows, so it is unlinked from the list that later insertions walk (its
+    cost is no lower than the one before it, so the walk stops where it would have)."""
+    n = xy.shape[0]
+    kk = table.shape[1]
+    taken = np.zeros(n, np.bool_)
+    link = np.arange(1, by_cost.shape[0] + 2)  # link[pos + 1]: the next live position
+    inserted_x = np.empty(n, np.int64)
+    inserted_y = np.empty(n, np.int64)
+    inserted_index = np.empty(n, np.int64)
+    deleted_reach = np.empty(n)
+    near_x = np.empty(n + 1, np.int64)
+    near_y = np.empty(n + 1, np.int64)
+    near_i = np.empty(n + 1, np.int64)
+    one_x = np.empty(1, np.int64)
+    one_y = np.empty(1, np.int64)
+    one_i = np.empty(1, np.int64)
+    count = 0
+    for m in best_of_cell:
+        z0 = loser_ptr[m]
+        z1 = loser_ptr[m + 1]
+        busy = False
+        for z in range(z0, z1):
+            if used[loser_idx[z]]:
+                busy = True
+                break
+        if busy:
+            continue
+        px = points[m, 0]
+        py = points[m, 1]
+        tries = 0
+        prev = 0  # link slot of the last live position (0: the list's head)
+        pos = link[0] - 1
+        while pos < by_cost.shape[0]:
+            i = by_cost[pos]
+            if cost[i] + gain[m] >= 0 or tries >= tries_max:
+                break
+            nxt = link[pos + 1] - 1
+            dead = taken[i] or used[i]
+            if not dead:
+                for k in range(kk):
+                    if receives[i, k] and used[table[i, k]]:
+                        dead = True
+                        break
+            if dead:
+                link[prev] = nxt + 1
+                pos = nxt
+                continue
+            prev = pos + 1
+            pos = nxt
+            meets = False
+            for z in range(z0, z1):
+                j = loser_idx[z]
+                if j == i:
+                    meets = True
+                    break
+                for k in range(kk):
+                    if receives[i, k] and table[i, k] == j:
+                        meets = True
+                        break
+                if meets:
+                    break
+            if meets:
+                continue
+            tries += 1
+            # The deleted cell's reach: no point farther than it can take its pixels.
+            box = boxes[i]
+            reach = -np.inf
+            for y in range(box[0], box[1]):
+                for x in range(box[2], box[3]):
+                    if labels[y, x] != i:
+                        continue
+                    dx = x - xy[i, 0]
+                    dy = y - xy[i, 1]
+                    r = math.sqrt(dx * dx + dy * dy) + math.sqrt(d2[y * labels.shape[1] + x])
+                    if r > reach:
+                        reach = r
+            # This deletion's pixels against every point inserted so far and this one ...
+            c = 0
+            for k in range(count):
+                dx = inserted_x[k] - xy[i, 0]
+                dy = inserted_y[k] - xy[i, 1]
+                if dx * dx + dy * dy <= reach * reach:
+                    near_x[c] = inserted_x[k]
+                    near_y[c] = inserted_y[k]
+                    near_i[c] = inserted_index[k]
+                    c += 1
+            near_x[c] = px
+            near_y[c] = py
+            near_i[c] = i
+            if _cell_conflicts(i, box, labels, d2, slot, table, near_x, near_y, near_i, c + 1):
+                continue
+            # ... and this insertion against the pixels of every cell deleted so far.
+            one_x[0] = px
+            one_y[0] = py
+            one_i[0] = i
+            clash = False
+            for k in range(count):
+                s = sites[k]
+                dx = xy[s, 0] - px
+                dy = xy[s, 1] - py
+                if dx * dx + dy * dy > deleted_reach[k] * deleted_reach[k]:
+                    continue
+                if _cell_conflicts(s, boxes[s], labels, d2, slot, table, one_x, one_y, one_i, 1):
+                    clash = True
+                    break
+            if clash:
+                continue
+            used[i] = True
+            for k in range(kk):
+                if receives[i, k]:
+                    used[table[i, k]] = True
+            for z in range(z0, z1):
+                used[loser_idx[z]] = True
+            taken[i] = True
+            sites[count] = i
+            cands[count] = m
+            inserted_x[count] = px
+            inserted_y[count] = py
+            inserted_index[count] = i
+            deleted_reach[count] = reach
+            count += 1
+            break
+    return count

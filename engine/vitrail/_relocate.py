@@ -319,9 +319,9 @@ def _cell_reach(labels: np.ndarray, reach: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
-def _cell_pixels(state, i: int, box) -> tuple[np.ndarray, np.ndarray]:
+def _cell_pixels(labels, i: int, box) -> tuple[np.ndarray, np.ndarray]:
     y0, y1, x0, x1 = box
-    ys, xs = np.nonzero(state.labels[y0:y1, x0:x1] == i)
+    ys, xs = np.nonzero(labels[y0:y1, x0:x1] == i)
     return ys + y0, xs + x0
 
 
@@ -355,10 +355,54 @@ def plan_round(state, rng: np.random.Generator) -> Plan:
     best_of_cell = best_of_cell[np.argsort(found.gain[best_of_cell], kind="stable")]
     by_cost = np.argsort(deletions.cost, kind="stable")
     boxes = _cell_boxes(state.labels, xy)
-
+    lengths = np.array([len(z) for z in found.losers], np.int64)
+    loser_ptr = np.concatenate([[0], np.cumsum(lengths)])
+    loser_idx = np.concatenate([np.zeros(0, np.int64), *found.losers]).astype(np.int64)
     used = np.zeros(n, bool)
+    sites = np.zeros(n, np.int64)
+    cand = np.zeros(n, np.int64)
+    pair_args = (
+        best_of_cell, by_cost, deletions.cost, found.gain, loser_ptr, loser_idx, table,
+        deletions.receives, boxes, state.labels, deletions.d2, deletions.slot, xy, points,
+        TRIES, used, sites, cand,
+    )  # fmt: skip
+    if _kernels.AVAILABLE:
+        count = _kernels.relocation_pairs(*pair_args)
+    else:
+        count = _relocation_pairs_numpy(*pair_args)
+    sites, cand = sites[:count], cand[:count]
+    if not count:
+        return Plan(np.zeros(0, np.int64), np.zeros((0, 2), np.int64), 0.0, used)
+    # The insertions were valued losing every tie; with the moved site's own index they
+    # may win some, and take pixels from one more cell.  Value them exactly, all at once,
+    # and keep the pairs that still lower E_color and still change disjoint cells.
+    exact = insertion_changes(state, points[cand], sites, radius2)
+    used = np.zeros(n, bool)
+    keep = []
+    predicted = 0.0
+    for k, i in enumerate(sites.tolist()):
+        change = deletions.cost[i] + exact.gain[k]
+        zone = np.concatenate([[i], table[i][deletions.receives[i]], exact.losers[k]])
+        if change >= 0 or used[zone].any() or len(np.unique(zone)) != len(zone):
+            continue
+        used[zone] = True
+        keep.append(k)
+        predicted += change
+    keep = np.array(keep, np.int64)
+    return Plan(sites[keep], points[cand[keep]], predicted, used)
+
+
+def _relocation_pairs_numpy(best_of_cell, by_cost, cost, gain, loser_ptr, loser_idx, table,
+                            receives, boxes, labels, d2, slot, xy, points, tries_max, used,
+                            sites, cands) -> int:  # fmt: skip
+    """:func:`vitrail._kernels.relocation_pairs` in numpy: the same pairs, in the same order.
+
+    A deletion once taken, or whose cells meet ``used`` (which only grows), is dropped from
+    the list that later insertions walk; the walk still stops where it would have, as the
+    costs along it never fall."""
+    n = len(xy)
+    w = labels.shape[1]
     taken = np.zeros(n, bool)  # deleted sites
-    pairs: list[tuple[int, int]] = []  # (site, candidate)
     # The pairs taken so far: inserted points with their site's index, and deleted cells'
     # pixels with each cell's reach (no point farther than it from the deleted site can
     # take one of its pixels: |q - p| >= |i - p| - |q - i| > sqrt(d2 of q's neighbour)).
@@ -367,25 +411,32 @@ def plan_round(state, rng: np.random.Generator) -> Plan:
     deleted_at = np.zeros((n, 2), np.int64)
     deleted_reach = np.zeros(n)
     deleted_pixels = []
+    cost, gain = cost.tolist(), gain.tolist()
+    live = by_cost.tolist()
     count = 0
-    for m in best_of_cell:
-        zone_in = found.losers[m]
+    for m in best_of_cell.tolist():
+        zone_in = loser_idx[loser_ptr[m] : loser_ptr[m + 1]]
         if used[zone_in].any():
             continue
         p = points[m]
         tries = 0
-        for i in by_cost:
-            if deletions.cost[i] + found.gain[m] >= 0 or tries >= TRIES:
+        dead = []
+        for pos, i in enumerate(live):
+            if cost[i] + gain[m] >= 0 or tries >= tries_max:
                 break
             if taken[i] or used[i]:
+                dead.append(pos)
                 continue
-            zone_del = np.concatenate([[i], table[i][deletions.receives[i]]])
-            if used[zone_del].any() or np.isin(zone_del, zone_in).any():
+            zone_del = np.concatenate([[i], table[i][receives[i]]])
+            if used[zone_del].any():
+                dead.append(pos)
+                continue
+            if np.isin(zone_del, zone_in).any():
                 continue
             tries += 1
-            ys, xs = _cell_pixels(state, int(i), boxes[i])
+            ys, xs = _cell_pixels(labels, i, boxes[i])
             flat = ys * w + xs
-            pixels_i = (xs, ys, deletions.d2[flat], table[i][deletions.slot[flat]])
+            pixels_i = (xs, ys, d2[flat], table[i][slot[flat]])
             reach = float(
                 (np.sqrt((xs - xy[i, 0]) ** 2 + (ys - xy[i, 1]) ** 2) + np.sqrt(pixels_i[2])).max()
             )
@@ -404,33 +455,15 @@ def plan_round(state, rng: np.random.Generator) -> Plan:
             used[zone_del] = True
             used[zone_in] = True
             taken[i] = True
-            pairs.append((int(i), int(m)))
+            sites[count], cands[count] = i, m
             inserted[count], inserted_index[count] = p, i
             deleted_at[count], deleted_reach[count] = xy[i], reach
             deleted_pixels.append(pixels_i)
             count += 1
             break
-    if not pairs:
-        return Plan(np.zeros(0, np.int64), np.zeros((0, 2), np.int64), 0.0, used)
-    # The insertions were valued losing every tie; with the moved site's own index they
-    # may win some, and take pixels from one more cell.  Value them exactly, all at once,
-    # and keep the pairs that still lower E_color and still change disjoint cells.
-    sites = np.array([i for i, _ in pairs], np.int64)
-    cand = np.array([m for _, m in pairs], np.int64)
-    exact = insertion_changes(state, points[cand], sites, radius2)
-    used = np.zeros(n, bool)
-    keep = []
-    predicted = 0.0
-    for k, (i, _) in enumerate(pairs):
-        change = deletions.cost[i] + exact.gain[k]
-        zone = np.concatenate([[i], table[i][deletions.receives[i]], exact.losers[k]])
-        if change >= 0 or used[zone].any() or len(np.unique(zone)) != len(zone):
-            continue
-        used[zone] = True
-        keep.append(k)
-        predicted += change
-    keep = np.array(keep, np.int64)
-    return Plan(sites[keep], points[cand[keep]], predicted, used)
+        for pos in reversed(dead):
+            del live[pos]
+    return count
 
 
 def _conflicts(pixels, points: np.ndarray, indices: np.ndarray) -> bool:
