@@ -50,6 +50,30 @@ def test_grid_labels_equal_brute_force(h, w, n, step, seed):
 
 
 @needs_numba
+@pytest.mark.parametrize("step", [1, 4])
+def test_labels_are_the_same_on_one_thread_or_two(step):
+    """The labels' bucket rows run on numba's threads: each pixel is written by one."""
+    import numba
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba has a single thread here")
+    rng = np.random.default_rng(step)
+    h, w = 203, 317
+    xy = np.unique(rng.integers(0, [w // step, h // step], (900, 2)) * step, axis=0)
+    xy = xy[rng.permutation(len(xy))]  # lattice sites (ties everywhere), in random order
+    before = numba.get_num_threads()
+    try:
+        labels = []
+        for threads in (1, 2):
+            numba.set_num_threads(threads)
+            labels.append(compiled_labels(xy, (h, w)))
+    finally:
+        numba.set_num_threads(before)
+    np.testing.assert_array_equal(labels[0], labels[1])
+    np.testing.assert_array_equal(labels[0], brute_force_labels(xy, (h, w)))
+
+
+@needs_numba
 @pytest.mark.parametrize("rule", ["mean", "paper"])
 @pytest.mark.parametrize("channels, alpha", [(3, False), (1, True)])
 def test_estimate_and_sums_equal_numpy_bit_for_bit(monkeypatch, rule, channels, alpha):

@@ -59,6 +59,10 @@ try:
     def _jit(fn):
         return numba.njit(cache=True, nogil=True)(fn)
 
+    def _pjit(fn):  # the few kernels that run on numba's threads
+        return numba.njit(parallel=True, cache=True, nogil=True)(fn)
+
+    _prange = numba.prange
     AVAILABLE = True
 except ImportError:  # numba missing or switched off: the numpy code runs instead
 
@@ -66,6 +70,8 @@ except ImportError:  # numba missing or switched off: the numpy code runs instea
         fn.py_func = fn
         return fn
 
+    _pjit = _jit
+    _prange = range
     AVAILABLE = False
 
 __all__ = [
@@ -501,69 +507,7 @@ def local_sweep(
     return energy, moves, evaluations, regrown
 
 
-# --- global step (4.2): labels, per-cell sums, the 3x3 estimate --------------------------
-
-
-@_jit
-def nearest_labels(xy, height, width, head, nxt, gsize, gw, gh, out):
-    """Exact discrete Voronoi labels: per pixel the nearest site, ties to the lowest index.
-
-    Per grid bucket (centre c, half-diagonal r): with d the distance from c to its nearest
-    site, every pixel of the bucket has a site within d + r, so its nearest site lies
-    within d + 2r of c; only those sites are compared, with integer squared distances.
-    """
-    cand = np.empty(256, np.int64)
-    half = 0.5 * gsize
-    r = half * math.sqrt(2.0)
-    for by in range(gh):
-        for bx in range(gw):
-            cx = bx * gsize + half - 0.5
-            cy = by * gsize + half - 0.5
-            # The nearest site to the bucket's centre: rings of buckets until none can hold
-            # a nearer one.
-            best = np.inf
-            ring = 0
-            while True:
-                for yy in range(by - ring, by + ring + 1):
-                    if yy < 0 or yy >= gh:
-                        continue
-                    step = 1 if yy == by - ring or yy == by + ring else 2 * ring
-                    for xx in range(bx - ring, bx + ring + 1, max(step, 1)):
-                        if xx < 0 or xx >= gw:
-                            continue
-                        k = head[yy * gw + xx]
-                        while k >= 0:
-                            dx = xy[k, 0] - cx
-                            dy = xy[k, 1] - cy
-                            d = math.sqrt(dx * dx + dy * dy)
-                            if d < best:
-                                best = d
-                            k = nxt[k]
-                # Buckets of the next ring lie at least (ring + 0.5) buckets away.
-                if best <= (ring + 0.5) * gsize or (ring > gw and ring > gh):
-                    break
-                ring += 1
-            reach = best + 2.0 * r + 1e-6
-            while True:
-                m = _grid_query(head, nxt, gsize, gw, gh, xy, cx, cy, reach, -1, cand)
-                if m >= 0:
-                    break
-                cand = np.empty(2 * cand.shape[0], np.int64)
-            # Candidates by index, so the first of equal distances is the lowest index.
-            cand[:m].sort()
-            for y in range(by * gsize, min((by + 1) * gsize, height)):
-                for x in range(bx * gsize, min((bx + 1) * gsize, width)):
-                    bi = -1
-                    bd = 0
-                    for i in range(m):
-                        k = cand[i]
-                        ex = xy[k, 0] - x
-                        ey = xy[k, 1] - y
-                        d2 = ex * ex + ey * ey
-                        if bi < 0 or d2 < bd:
-                            bi = k
-                            bd = d2
-                    out[y * width + x] = bi
+# --- global step (4.2): per-cell sums, the 3x3 estimate (labels: at the end) ------------
 
 
 @_jit
@@ -942,3 +886,68 @@ def relocation_pairs(best_of_cell, by_cost, cost, gain, loser_ptr, loser_idx, ta
             count += 1
             break
     return count
+
+
+@_pjit
+def nearest_labels(xy, height, width, head, nxt, gsize, gw, gh, out):
+    """Exact discrete Voronoi labels: per pixel the nearest site, ties to the lowest index.
+
+    Per grid bucket (centre c, half-diagonal r): with d the distance from c to its nearest
+    site, every pixel of the bucket has a site within d + r, so its nearest site lies
+    within d + 2r of c; only those sites are compared, with integer squared distances.
+
+    Rows of buckets run in parallel (numba's threads): each pixel is written by its own
+    bucket alone, from the inputs alone, so the labels are the same for any thread count.
+    """
+    half = 0.5 * gsize
+    r = half * math.sqrt(2.0)
+    for by in _prange(gh):
+        cand = np.empty(256, np.int64)
+        for bx in range(gw):
+            cx = bx * gsize + half - 0.5
+            cy = by * gsize + half - 0.5
+            # The nearest site to the bucket's centre: rings of buckets until none can hold
+            # a nearer one.
+            best = np.inf
+            ring = 0
+            while True:
+                for yy in range(by - ring, by + ring + 1):
+                    if yy < 0 or yy >= gh:
+                        continue
+                    step = 1 if yy == by - ring or yy == by + ring else 2 * ring
+                    for xx in range(bx - ring, bx + ring + 1, max(step, 1)):
+                        if xx < 0 or xx >= gw:
+                            continue
+                        k = head[yy * gw + xx]
+                        while k >= 0:
+                            dx = xy[k, 0] - cx
+                            dy = xy[k, 1] - cy
+                            d = math.sqrt(dx * dx + dy * dy)
+                            if d < best:
+                                best = d
+                            k = nxt[k]
+                # Buckets of the next ring lie at least (ring + 0.5) buckets away.
+                if best <= (ring + 0.5) * gsize or (ring > gw and ring > gh):
+                    break
+                ring += 1
+            reach = best + 2.0 * r + 1e-6
+            while True:
+                m = _grid_query(head, nxt, gsize, gw, gh, xy, cx, cy, reach, -1, cand)
+                if m >= 0:
+                    break
+                cand = np.empty(2 * cand.shape[0], np.int64)
+            # Candidates by index, so the first of equal distances is the lowest index.
+            cand[:m].sort()
+            for y in range(by * gsize, min((by + 1) * gsize, height)):
+                for x in range(bx * gsize, min((bx + 1) * gsize, width)):
+                    bi = -1
+                    bd = 0
+                    for i in range(m):
+                        k = cand[i]
+                        ex = xy[k, 0] - x
+                        ey = xy[k, 1] - y
+                        d2 = ex * ex + ey * ey
+                        if bi < 0 or d2 < bd:
+                            bi = k
+                            bd = d2
+                    out[y * width + x] = bi
