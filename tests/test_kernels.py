@@ -50,6 +50,26 @@ def test_grid_labels_equal_brute_force(h, w, n, step, seed):
 
 
 @needs_numba
+@pytest.mark.parametrize("channels, alpha", [(3, False), (3, True), (1, True), (4, False)])
+def test_reference_sums_equal_numpy_bit_for_bit(monkeypatch, channels, alpha):
+    rng = np.random.default_rng(channels)
+    color = rng.random((37, 53, channels)).astype(np.float32)
+    a = rng.random((37, 53)).astype(np.float32) if alpha else None
+    fast = Reference.from_image(color, a)
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    slow = Reference.from_image(color, a)
+    # The whole-image formula, as written before the kernel: the same float64 numbers.
+    flat = color.reshape(-1, channels)
+    weight = np.ones(len(flat), np.float32) if a is None else a.reshape(-1)
+    wc = (flat * weight[:, None].astype(np.float64)).T
+    for ref in (fast, slow):
+        np.testing.assert_array_equal(ref.w, weight)
+        np.testing.assert_array_equal(ref.wc, wc)
+        np.testing.assert_array_equal(ref.q, (wc.T * flat).sum(axis=1))
+        assert ref.wc.flags.c_contiguous
+
+
+@needs_numba
 @pytest.mark.parametrize("step", [1, 4])
 def test_labels_are_the_same_on_one_thread_or_two(step):
     """The labels' bucket rows run on numba's threads: each pixel is written by one."""

@@ -36,8 +36,12 @@ class Reference:
         )
         # float64 sums: E = Q - |S|^2 / W cancels, so float32 inputs would cost digits.
         # Stored channel-major, (C, P): bincount then reads each channel without a copy.
-        wc = np.ascontiguousarray((flat * weight[:, None].astype(np.float64)).T)
-        q = (wc.T * flat).sum(axis=1)
+        wc = np.empty((c, h * w))
+        q = np.empty(h * w)
+        if _kernels.AVAILABLE:  # one pass, the same products and sums
+            _kernels.reference_sums(flat, weight, wc, q)
+        else:
+            _reference_sums_numpy(flat, weight, wc, q)
         return cls(flat, weight, wc, q, (h, w))
 
     @property
@@ -47,6 +51,18 @@ class Reference:
     def site_colors(self, xy: np.ndarray) -> np.ndarray:
         """Reference colour under each site (the paper's colour rule), float64 (N, C)."""
         return self.color[xy[:, 1] * self.shape[1] + xy[:, 0]].astype(np.float64)
+
+
+def _reference_sums_numpy(flat, weight, wc, q) -> None:
+    """:func:`vitrail._kernels.reference_sums` in numpy, a channel at a time (without the
+    (P, C) float64 temporaries of the whole image); q adds the channels in order."""
+    w64 = weight.astype(np.float64)
+    for ch in range(flat.shape[1]):
+        np.multiply(flat[:, ch], w64, out=wc[ch])
+        if ch == 0:
+            np.multiply(wc[0], flat[:, 0], out=q)
+        else:
+            q += wc[ch] * flat[:, ch]
 
 
 @dataclass

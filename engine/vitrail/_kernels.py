@@ -1,11 +1,12 @@
 """Compiled inner loops (numba), where a pixel-by-pixel loop beats numpy.
 
 They serve five modules: :mod:`vitrail._voronoi` (``nearest_labels``),
-:mod:`vitrail._energy` (``cell_sums``), :mod:`vitrail._optimize` (``local_sweep``,
-``estimate_moves``, ``greedy_colouring``), :mod:`vitrail._relocate` (``second_nearest``,
-``insertion_sums``, ``cell_candidates``, ``relocation_pairs``) and :mod:`vitrail._lead`
-(``lead_blend``).  Each of those keeps its numpy code and asks :data:`AVAILABLE` which to
-run.  They stay in one module rather than beside the modules they serve, on purpose:
+:mod:`vitrail._energy` (``cell_sums``, ``reference_sums``), :mod:`vitrail._optimize`
+(``local_sweep``, ``estimate_moves``, ``greedy_colouring``), :mod:`vitrail._relocate`
+(``second_nearest``, ``insertion_sums``, ``cell_candidates``, ``relocation_pairs``) and
+:mod:`vitrail._lead` (``lead_blend``).  Each of those keeps its numpy code and asks
+:data:`AVAILABLE` which to run.  They stay in one module rather than beside the modules
+they serve, on purpose:
 
 * one place chooses compiled or numpy (numba present, new enough, ``VITRAIL_NUMBA`` not
   0): the tests switch every kernel off at once with ``monkeypatch.setattr(_kernels,
@@ -87,6 +88,7 @@ __all__ = [
     "insertion_sums",
     "cell_candidates",
     "relocation_pairs",
+    "reference_sums",
 ]
 
 # The 8 moves, as in vitrail._optimize.MOVES (counter-clockwise from +x).
@@ -951,3 +953,23 @@ def nearest_labels(xy, height, width, head, nxt, gsize, gw, gh, out):
                             bi = k
                             bd = d2
                     out[y * width + x] = bi
+
+
+@_pjit
+def reference_sums(flat, weight, wc, q):
+    """Per pixel ``p``: ``wc[c, p] = weight[p] * flat[p, c]`` and ``q[p]``, the sum over
+    the channels, in order, of ``wc[c, p] * flat[p, c]``, in float64 as numpy's code
+    (:meth:`vitrail._energy.Reference.from_image`) adds them; pixels run in parallel."""
+    channels = flat.shape[1]
+    for p in _prange(flat.shape[0]):
+        wp = np.float64(weight[p])
+        f = np.float64(flat[p, 0])
+        v = f * wp
+        wc[0, p] = v
+        acc = v * f
+        for c in range(1, channels):
+            f = np.float64(flat[p, c])
+            v = f * wp
+            wc[c, p] = v
+            acc += v * f
+        q[p] = acc
