@@ -236,3 +236,17 @@ def test_compiled_lead_gives_the_numpy_pixels(seed, channels, scale, glass):
     np.testing.assert_array_equal(compiled, numpy_)
     lead = vitrail._render.lead_color_value(params, channels).astype(np.float32)
     assert np.all(np.abs(compiled - lead) < 1e-6, axis=2).any()  # some pixels are all lead
+
+
+@needs_numba
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_cell_boxes_equal_find_objects(monkeypatch, seed):
+    rng = np.random.default_rng(seed)
+    h, w, n = 41, 67, 90
+    xy = np.stack([rng.integers(0, w, n), rng.integers(0, h, n)], axis=1)
+    xy[7] = xy[6]
+    labels = compiled_labels(xy, (h, w))  # a duplicate site owns no pixel
+    labels[rng.random((h, w)) < 0.05] = 3  # and a cell in many pieces
+    fast = opt._cell_boxes(labels, xy)
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    np.testing.assert_array_equal(fast, opt._cell_boxes(labels, xy))

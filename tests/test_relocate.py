@@ -269,3 +269,15 @@ def test_the_compiled_pairing_is_the_numpy_one(monkeypatch, seed, tries):
     monkeypatch.setattr(_relocate, "TRIES", tries)
     _relocate.plan_round(_optimised_state(56, 72, seed), np.random.default_rng(seed))
     assert counts and counts[0] > 0, "no pairs: the test would prove nothing"
+
+
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("rule, channels", [("mean", 3), ("paper", 1)])
+def test_deletion_costs_are_the_same_on_both_paths(monkeypatch, rule, channels):
+    state = _optimised_state(56, 72, 3, rule, channels=channels)
+    table = _relocate._neighbour_table(state.xy)
+    fast = _relocate.deletion_costs(state, table)
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    slow = _relocate.deletion_costs(state, table)
+    for name in ("cost", "receives", "slot", "d2"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))

@@ -2,7 +2,8 @@
 
 They serve five modules: :mod:`vitrail._voronoi` (``nearest_labels``),
 :mod:`vitrail._energy` (``cell_sums``, ``reference_sums``), :mod:`vitrail._optimize`
-(``local_sweep``, ``estimate_moves``, ``greedy_colouring``), :mod:`vitrail._relocate`
+(``local_sweep``, ``estimate_moves``, ``greedy_colouring``, ``cell_boxes``),
+:mod:`vitrail._relocate`
 (``second_nearest``, ``insertion_sums``, ``cell_candidates``, ``relocation_pairs``) and
 :mod:`vitrail._lead` (``lead_blend``).  Each of those keeps its numpy code and asks
 :data:`AVAILABLE` which to run.  They stay in one module rather than beside the modules
@@ -89,6 +90,7 @@ __all__ = [
     "cell_candidates",
     "relocation_pairs",
     "reference_sums",
+    "cell_boxes",
 ]
 
 # The 8 moves, as in vitrail._optimize.MOVES (counter-clockwise from +x).
@@ -973,3 +975,32 @@ def reference_sums(flat, weight, wc, q):
             wc[c, p] = v
             acc += v * f
         q[p] = acc
+
+
+@_jit
+def cell_boxes(labels, xy, out):
+    """(N, 4) y0, y1, x0, x1 of each cell's bounding box in one pass over the labels
+    (:func:`vitrail._optimize._cell_boxes`); a cell with no pixel gets its site's pixel."""
+    n = xy.shape[0]
+    for i in range(n):
+        out[i, 0] = labels.shape[0]
+        out[i, 1] = -1
+        out[i, 2] = labels.shape[1]
+        out[i, 3] = -1
+    for y in range(labels.shape[0]):
+        for x in range(labels.shape[1]):
+            k = labels[y, x]
+            if y < out[k, 0]:
+                out[k, 0] = y
+            if y + 1 > out[k, 1]:
+                out[k, 1] = y + 1
+            if x < out[k, 2]:
+                out[k, 2] = x
+            if x + 1 > out[k, 3]:
+                out[k, 3] = x + 1
+    for i in range(n):
+        if out[i, 1] < 0:
+            out[i, 0] = xy[i, 1]
+            out[i, 1] = xy[i, 1] + 1
+            out[i, 2] = xy[i, 0]
+            out[i, 3] = xy[i, 0] + 1

@@ -628,6 +628,9 @@ def _cell_boxes(labels: np.ndarray, xy: np.ndarray) -> np.ndarray:
     """(N, 4) int64 y0, y1, x0, x1 of each cell's bounding box (the site's pixel if empty)."""
     n = len(xy)
     out = np.zeros((n, 4), np.int64)
+    if _kernels.AVAILABLE:  # one pass over the labels, without find_objects' copy
+        _kernels.cell_boxes(labels, np.asarray(xy, np.int64), out)
+        return out
     for i, sl in enumerate(ndimage.find_objects(labels + 1, max_label=n)):
         if sl is None:  # cannot happen for unique sites; keep the site pixel
             x, y = xy[i]

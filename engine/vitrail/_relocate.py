@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _kernels
+from ._energy import CellStats
 from ._voronoi import site_neighbours, tie_key
 
 __all__ = ["relocation_round", "Plan"]
@@ -109,12 +110,17 @@ def deletion_costs(state, table: np.ndarray) -> Deletions:
     slot, d2 = _second(labels, state.xy, table, width)
     code = labels * k + slot
     count = np.bincount(code, minlength=n * k).reshape(n, k)
-    dW = np.bincount(code, weights=ref.w, minlength=n * k).reshape(n, k)
-    dQ = np.bincount(code, weights=ref.q, minlength=n * k).reshape(n, k)
-    dS = np.stack(
-        [np.bincount(code, weights=ref.wc[c], minlength=n * k) for c in range(ref.channels)],
-        axis=1,
-    ).reshape(n, k, ref.channels)
+    if _kernels.AVAILABLE:  # one pass, the same sums as the bincounts (pixel order)
+        sums = CellStats.from_labels(ref, code, n * k)
+        dW, dQ = sums.W.reshape(n, k), sums.Q.reshape(n, k)
+        dS = sums.S.reshape(n, k, ref.channels)
+    else:
+        dW = np.bincount(code, weights=ref.w, minlength=n * k).reshape(n, k)
+        dQ = np.bincount(code, weights=ref.q, minlength=n * k).reshape(n, k)
+        dS = np.stack(
+            [np.bincount(code, weights=ref.wc[c], minlength=n * k) for c in range(ref.channels)],
+            axis=1,
+        ).reshape(n, k, ref.channels)
     receives = count > 0
     j = np.where(receives, table, 0)
     new = state.energies(st.W[j] + dW, st.S[j] + dS, st.Q[j] + dQ, state.colors[j])
