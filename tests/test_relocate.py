@@ -281,3 +281,15 @@ def test_deletion_costs_are_the_same_on_both_paths(monkeypatch, rule, channels):
     slow = _relocate.deletion_costs(state, table)
     for name in ("cost", "receives", "slot", "d2"):
         np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
+
+
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("rule, channels, with_alpha", [("mean", 3, False), ("paper", 1, True)])
+def test_candidates_are_the_same_on_both_paths(monkeypatch, rule, channels, with_alpha):
+    alpha = np.random.default_rng(2).random((56, 72)).astype(np.float32) if with_alpha else None
+    state = _optimised_state(56, 72, 5, rule, alpha, channels)
+    fast = _relocate._candidates(state, np.random.default_rng(1))
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    slow = _relocate._candidates(state, np.random.default_rng(1))
+    np.testing.assert_array_equal(fast[0], slow[0])
+    np.testing.assert_array_equal(fast[1], slow[1])

@@ -4,7 +4,8 @@ They serve five modules: :mod:`vitrail._voronoi` (``nearest_labels``),
 :mod:`vitrail._energy` (``cell_sums``, ``reference_sums``), :mod:`vitrail._optimize`
 (``local_sweep``, ``estimate_moves``, ``greedy_colouring``, ``cell_boxes``),
 :mod:`vitrail._relocate`
-(``second_nearest``, ``insertion_sums``, ``cell_candidates``, ``relocation_pairs``) and
+(``second_nearest``, ``insertion_sums``, ``cell_candidates``, ``relocation_pairs``,
+``pixel_errors``) and
 :mod:`vitrail._lead` (``lead_blend``).  Each of those keeps its numpy code and asks
 :data:`AVAILABLE` which to run.  They stay in one module rather than beside the modules
 they serve, on purpose:
@@ -91,6 +92,7 @@ __all__ = [
     "relocation_pairs",
     "reference_sums",
     "cell_boxes",
+    "pixel_errors",
 ]
 
 # The 8 moves, as in vitrail._optimize.MOVES (counter-clockwise from +x).
@@ -1004,3 +1006,19 @@ def cell_boxes(labels, xy, out):
             out[i, 1] = xy[i, 1] + 1
             out[i, 2] = xy[i, 0]
             out[i, 3] = xy[i, 0] + 1
+
+
+@_pjit
+def pixel_errors(labels, color, wt, colors, err):
+    """Per pixel ``p`` of cell ``k``: ``wt[p]`` times the squared distance, summed over the
+    channels in order, in float64, from ``color[p]`` to ``colors[k]`` (the relocation's
+    candidates, :func:`vitrail._relocate._candidates`); pixels run in parallel."""
+    channels = color.shape[1]
+    for p in _prange(labels.shape[0]):
+        k = labels[p]
+        d = np.float64(color[p, 0]) - colors[k, 0]
+        acc = d * d
+        for c in range(1, channels):
+            d = np.float64(color[p, c]) - colors[k, c]
+            acc += d * d
+        err[p] = wt[p] * acc

@@ -137,8 +137,13 @@ def _candidates(state, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray
     h, w = ref.shape
     n = len(state.xy)
     labels = state.labels
-    diff = ref.color.astype(np.float64) - state.colors[labels.reshape(-1)]
-    err = (ref.w * (diff * diff).sum(axis=1)).reshape(h, w)
+    if _kernels.AVAILABLE:  # one pass, the same float64 numbers
+        err = np.empty(h * w)
+        _kernels.pixel_errors(labels.reshape(-1), ref.color, ref.w, state.colors, err)
+        err = err.reshape(h, w)
+    else:
+        diff = ref.color.astype(np.float64) - state.colors[labels.reshape(-1)]
+        err = (ref.w * (diff * diff).sum(axis=1)).reshape(h, w)
     many = max(1, int(math.ceil(n * CANDIDATE_CELLS)))
     chosen = np.zeros(n, bool)
     chosen[np.argsort(-state.cell_e, kind="stable")[:many]] = True
