@@ -50,6 +50,49 @@ def test_grid_labels_equal_brute_force(h, w, n, step, seed):
 
 
 @needs_numba
+@pytest.mark.parametrize("channels, alpha", [(3, False), (3, True), (1, True), (4, False)])
+def test_reference_sums_equal_numpy_bit_for_bit(monkeypatch, channels, alpha):
+    rng = np.random.default_rng(channels)
+    color = rng.random((37, 53, channels)).astype(np.float32)
+    a = rng.random((37, 53)).astype(np.float32) if alpha else None
+    fast = Reference.from_image(color, a)
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    slow = Reference.from_image(color, a)
+    # The whole-image formula, as written before the kernel: the same float64 numbers.
+    flat = color.reshape(-1, channels)
+    weight = np.ones(len(flat), np.float32) if a is None else a.reshape(-1)
+    wc = (flat * weight[:, None].astype(np.float64)).T
+    for ref in (fast, slow):
+        np.testing.assert_array_equal(ref.w, weight)
+        np.testing.assert_array_equal(ref.wc, wc)
+        np.testing.assert_array_equal(ref.q, (wc.T * flat).sum(axis=1))
+        assert ref.wc.flags.c_contiguous
+
+
+@needs_numba
+@pytest.mark.parametrize("step", [1, 4])
+def test_labels_are_the_same_on_one_thread_or_two(step):
+    """The labels' bucket rows run on numba's threads: each pixel is written by one."""
+    import numba
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba has a single thread here")
+    rng = np.random.default_rng(step)
+    h, w = 203, 317
+    xy = np.unique(rng.integers(0, [w // step, h // step], (900, 2)) * step, axis=0)
+    xy = xy[rng.permutation(len(xy))]  # lattice sites (ties everywhere), in random order
+    try:
+        labels = []
+        for threads in (1, 2):
+            _kernels.set_threads(threads)
+            labels.append(compiled_labels(xy, (h, w)))
+    finally:
+        _kernels.set_threads(None)
+    np.testing.assert_array_equal(labels[0], labels[1])
+    np.testing.assert_array_equal(labels[0], brute_force_labels(xy, (h, w)))
+
+
+@needs_numba
 @pytest.mark.parametrize("rule", ["mean", "paper"])
 @pytest.mark.parametrize("channels, alpha", [(3, False), (1, True)])
 def test_estimate_and_sums_equal_numpy_bit_for_bit(monkeypatch, rule, channels, alpha):
@@ -192,3 +235,17 @@ def test_compiled_lead_gives_the_numpy_pixels(seed, channels, scale, glass):
     np.testing.assert_array_equal(compiled, numpy_)
     lead = vitrail._render.lead_color_value(params, channels).astype(np.float32)
     assert np.all(np.abs(compiled - lead) < 1e-6, axis=2).any()  # some pixels are all lead
+
+
+@needs_numba
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_cell_boxes_equal_find_objects(monkeypatch, seed):
+    rng = np.random.default_rng(seed)
+    h, w, n = 41, 67, 90
+    xy = np.stack([rng.integers(0, w, n), rng.integers(0, h, n)], axis=1)
+    xy[7] = xy[6]
+    labels = compiled_labels(xy, (h, w))  # a duplicate site owns no pixel
+    labels[rng.random((h, w)) < 0.05] = 3  # and a cell in many pieces
+    fast = opt._cell_boxes(labels, xy)
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    np.testing.assert_array_equal(fast, opt._cell_boxes(labels, xy))

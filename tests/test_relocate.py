@@ -246,3 +246,50 @@ def test_the_halved_optimisation_takes_every_pixel_layout(layout):
     out = vitrail.render(pattern, like=img)
     assert out.shape == img.shape and out.dtype == img.dtype
     assert (pattern.xy[:, 0] > 65).sum() > 30  # denser where the map is white
+
+
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("seed, tries", [(0, 24), (4, 24), (7, 2), (11, 1)])
+def test_the_compiled_pairing_is_the_numpy_one(monkeypatch, seed, tries):
+    compiled = _kernels.relocation_pairs
+    counts = []
+
+    def both(*args):
+        *inputs, used, sites, cands = args
+        twin = used.copy(), sites.copy(), cands.copy()
+        count = compiled(*args)
+        assert _relocate._relocation_pairs_numpy(*inputs, *twin) == count
+        np.testing.assert_array_equal(twin[0], used)
+        np.testing.assert_array_equal(twin[1][:count], sites[:count])
+        np.testing.assert_array_equal(twin[2][:count], cands[:count])
+        counts.append(count)
+        return count
+
+    monkeypatch.setattr(_kernels, "relocation_pairs", both)
+    monkeypatch.setattr(_relocate, "TRIES", tries)
+    _relocate.plan_round(_optimised_state(56, 72, seed), np.random.default_rng(seed))
+    assert counts and counts[0] > 0, "no pairs: the test would prove nothing"
+
+
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("rule, channels", [("mean", 3), ("paper", 1)])
+def test_deletion_costs_are_the_same_on_both_paths(monkeypatch, rule, channels):
+    state = _optimised_state(56, 72, 3, rule, channels=channels)
+    table = _relocate._neighbour_table(state.xy)
+    fast = _relocate.deletion_costs(state, table)
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    slow = _relocate.deletion_costs(state, table)
+    for name in ("cost", "receives", "slot", "d2"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
+
+
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("rule, channels, with_alpha", [("mean", 3, False), ("paper", 1, True)])
+def test_candidates_are_the_same_on_both_paths(monkeypatch, rule, channels, with_alpha):
+    alpha = np.random.default_rng(2).random((56, 72)).astype(np.float32) if with_alpha else None
+    state = _optimised_state(56, 72, 5, rule, alpha, channels)
+    fast = _relocate._candidates(state, np.random.default_rng(1))
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    slow = _relocate._candidates(state, np.random.default_rng(1))
+    np.testing.assert_array_equal(fast[0], slow[0])
+    np.testing.assert_array_equal(fast[1], slow[1])

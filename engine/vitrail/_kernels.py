@@ -1,11 +1,14 @@
 """Compiled inner loops (numba), where a pixel-by-pixel loop beats numpy.
 
 They serve five modules: :mod:`vitrail._voronoi` (``nearest_labels``),
-:mod:`vitrail._energy` (``cell_sums``), :mod:`vitrail._optimize` (``local_sweep``,
-``estimate_moves``, ``greedy_colouring``), :mod:`vitrail._relocate` (``second_nearest``,
-``insertion_sums``, ``cell_candidates``) and :mod:`vitrail._lead` (``lead_blend``).  Each
-of those keeps its numpy code and asks :data:`AVAILABLE` which to run.  They stay in one
-module rather than beside the modules they serve, on purpose:
+:mod:`vitrail._energy` (``cell_sums``, ``reference_sums``), :mod:`vitrail._optimize`
+(``local_sweep``, ``estimate_moves``, ``greedy_colouring``, ``cell_boxes``),
+:mod:`vitrail._relocate`
+(``second_nearest``, ``insertion_sums``, ``cell_candidates``, ``relocation_pairs``,
+``pixel_errors``) and
+:mod:`vitrail._lead` (``lead_blend``).  Each of those keeps its numpy code and asks
+:data:`AVAILABLE` which to run.  They stay in one module rather than beside the modules
+they serve, on purpose:
 
 * one place chooses compiled or numpy (numba present, new enough, ``VITRAIL_NUMBA`` not
   0): the tests switch every kernel off at once with ``monkeypatch.setattr(_kernels,
@@ -45,6 +48,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 
 import numpy as np
 
@@ -59,6 +63,22 @@ try:
     def _jit(fn):
         return numba.njit(cache=True, nogil=True)(fn)
 
+    def _pjit(fn):
+        """The few kernels that run on numba's threads: one call at a time (numba's
+        default threading layer aborts the process on calls from two threads at once, as
+        a host's preview thread could make), on :func:`threads` threads."""
+        compiled = numba.njit(parallel=True, cache=True, nogil=True)(fn)
+
+        def run(*args):
+            with _PARALLEL:
+                numba.set_num_threads(min(threads(), numba.config.NUMBA_NUM_THREADS))
+                return compiled(*args)
+
+        run.py_func = fn
+        run.__name__, run.__doc__ = fn.__name__, fn.__doc__
+        return run
+
+    _prange = numba.prange
     AVAILABLE = True
 except ImportError:  # numba missing or switched off: the numpy code runs instead
 
@@ -66,6 +86,8 @@ except ImportError:  # numba missing or switched off: the numpy code runs instea
         fn.py_func = fn
         return fn
 
+    _pjit = _jit
+    _prange = range
     AVAILABLE = False
 
 __all__ = [
@@ -85,12 +107,16 @@ __all__ = [
     "second_nearest",
     "insertion_sums",
     "cell_candidates",
+    "relocation_pairs",
+    "reference_sums",
+    "cell_boxes",
+    "pixel_errors",
 ]
 
 
 def threads() -> int:
-    """Threads the local step evaluates on: ``VITRAIL_THREADS``, else the cores this process
-    may run on.  The result never depends on it (see :func:`evaluate_sites`)."""
+    """Threads the compiled loops run on: ``VITRAIL_THREADS``, else the cores this process
+    may run on.  No result depends on it (see :func:`evaluate_sites`)."""
     if _THREADS is not None:
         return _THREADS
     value = os.environ.get("VITRAIL_THREADS", "")
@@ -115,6 +141,7 @@ def set_threads(count: int | None) -> None:
 
 _THREADS: int | None = None
 _POOL = None
+_PARALLEL = threading.Lock()
 #: Sites evaluated per task: fewer, and handing tasks to threads costs more than it saves.
 _TASK_SITES = 32
 
@@ -825,69 +852,7 @@ def walk_group(sites, best, gain, n_chg, chg_pix, chg_other, n_pos, pos_out, n_s
     return energy, moves, again, regrown
 
 
-# --- global step (4.2): labels, per-cell sums, the 3x3 estimate --------------------------
-
-
-@_jit
-def nearest_labels(xy, height, width, head, nxt, gsize, gw, gh, out):
-    """Exact discrete Voronoi labels: per pixel the nearest site, ties to the lowest index.
-
-    Per grid bucket (centre c, half-diagonal r): with d the distance from c to its nearest
-    site, every pixel of the bucket has a site within d + r, so its nearest site lies
-    within d + 2r of c; only those sites are compared, with integer squared distances.
-    """
-    cand = np.empty(256, np.int64)
-    half = 0.5 * gsize
-    r = half * math.sqrt(2.0)
-    for by in range(gh):
-        for bx in range(gw):
-            cx = bx * gsize + half - 0.5
-            cy = by * gsize + half - 0.5
-            # The nearest site to the bucket's centre: rings of buckets until none can hold
-            # a nearer one.
-            best = np.inf
-            ring = 0
-            while True:
-                for yy in range(by - ring, by + ring + 1):
-                    if yy < 0 or yy >= gh:
-                        continue
-                    step = 1 if yy == by - ring or yy == by + ring else 2 * ring
-                    for xx in range(bx - ring, bx + ring + 1, max(step, 1)):
-                        if xx < 0 or xx >= gw:
-                            continue
-                        k = head[yy * gw + xx]
-                        while k >= 0:
-                            dx = xy[k, 0] - cx
-                            dy = xy[k, 1] - cy
-                            d = math.sqrt(dx * dx + dy * dy)
-                            if d < best:
-                                best = d
-                            k = nxt[k]
-                # Buckets of the next ring lie at least (ring + 0.5) buckets away.
-                if best <= (ring + 0.5) * gsize or (ring > gw and ring > gh):
-                    break
-                ring += 1
-            reach = best + 2.0 * r + 1e-6
-            while True:
-                m = _grid_query(head, nxt, gsize, gw, gh, xy, cx, cy, reach, -1, cand)
-                if m >= 0:
-                    break
-                cand = np.empty(2 * cand.shape[0], np.int64)
-            # Candidates by index, so the first of equal distances is the lowest index.
-            cand[:m].sort()
-            for y in range(by * gsize, min((by + 1) * gsize, height)):
-                for x in range(bx * gsize, min((bx + 1) * gsize, width)):
-                    bi = -1
-                    bd = 0
-                    for i in range(m):
-                        k = cand[i]
-                        ex = xy[k, 0] - x
-                        ey = xy[k, 1] - y
-                        d2 = ex * ex + ey * ey
-                        if bi < 0 or d2 < bd:
-                            bi = k
-                            bd = d2
-                    out[y * width + x] = bi
+# --- global step (4.2): per-cell sums, the 3x3 estimate (labels: at the end) ------------
 
 
 @_jit
@@ -1104,3 +1069,295 @@ def cell_candidates(labels, err, race, chosen, best, best_at, centre):
                 if best_at[k, 1 + r] < 0 or v < best[k, 1 + r]:
                     best[k, 1 + r] = v
                     best_at[k, 1 + r] = p
+
+
+# --- relocation and labels, parallel -----------------------------------------------------
+
+
+@_jit
+def _cell_conflicts(s, box, labels, d2, slot, table, xs, ys, idx, count):
+    """Whether a pixel of cell ``s`` (within ``box``) would go to one of the ``count``
+    points ``(xs, ys)`` of indices ``idx`` instead of its nearest other site (squared
+    distance ``d2``, index ``table[s, slot]``): nearer, or as near with a lower index."""
+    width = labels.shape[1]
+    for y in range(box[0], box[1]):
+        for x in range(box[2], box[3]):
+            if labels[y, x] != s:
+                continue
+            p = y * width + x
+            dp = d2[p]
+            second = table[s, slot[p]]
+            for k in range(count):
+                dx = x - xs[k]
+                dy = y - ys[k]
+                dist = dx * dx + dy * dy
+                if dist < dp or (dist == dp and idx[k] < second):
+                    return True
+    return False
+
+
+@_jit
+def relocation_pairs(best_of_cell, by_cost, cost, gain, loser_ptr, loser_idx, table,
+                     receives, boxes, labels, d2, slot, xy, points, tries_max, used, sites,
+                     cands):  # fmt: skip
+    """The greedy pairing of a relocation round (:func:`vitrail._relocate.plan_round`):
+    per insertion ``m`` of ``best_of_cell`` (best first), the first of at most
+    ``tries_max`` cheapest deletions ``i`` (``by_cost``) that pays, changes cells disjoint
+    from every pair taken, and whose pixels no inserted point would take (nor this point
+    the pixels of a deleted cell).  Fills ``sites``, ``cands`` (and ``used``, the changed
+    cells); returns the number of pairs.
+
+    A deletion once taken, or whose cells meet ``used``, can never be taken later:
+    ``used`` only grows, so it is unlinked from the list that later insertions walk (its
+    cost is no lower than the one before it, so the walk stops where it would have)."""
+    n = xy.shape[0]
+    kk = table.shape[1]
+    taken = np.zeros(n, np.bool_)
+    link = np.arange(1, by_cost.shape[0] + 2)  # link[pos + 1]: the next live position
+    inserted_x = np.empty(n, np.int64)
+    inserted_y = np.empty(n, np.int64)
+    inserted_index = np.empty(n, np.int64)
+    deleted_reach = np.empty(n)
+    near_x = np.empty(n + 1, np.int64)
+    near_y = np.empty(n + 1, np.int64)
+    near_i = np.empty(n + 1, np.int64)
+    one_x = np.empty(1, np.int64)
+    one_y = np.empty(1, np.int64)
+    one_i = np.empty(1, np.int64)
+    count = 0
+    for m in best_of_cell:
+        z0 = loser_ptr[m]
+        z1 = loser_ptr[m + 1]
+        busy = False
+        for z in range(z0, z1):
+            if used[loser_idx[z]]:
+                busy = True
+                break
+        if busy:
+            continue
+        px = points[m, 0]
+        py = points[m, 1]
+        tries = 0
+        prev = 0  # link slot of the last live position (0: the list's head)
+        pos = link[0] - 1
+        while pos < by_cost.shape[0]:
+            i = by_cost[pos]
+            if cost[i] + gain[m] >= 0 or tries >= tries_max:
+                break
+            nxt = link[pos + 1] - 1
+            dead = taken[i] or used[i]
+            if not dead:
+                for k in range(kk):
+                    if receives[i, k] and used[table[i, k]]:
+                        dead = True
+                        break
+            if dead:
+                link[prev] = nxt + 1
+                pos = nxt
+                continue
+            prev = pos + 1
+            pos = nxt
+            meets = False
+            for z in range(z0, z1):
+                j = loser_idx[z]
+                if j == i:
+                    meets = True
+                    break
+                for k in range(kk):
+                    if receives[i, k] and table[i, k] == j:
+                        meets = True
+                        break
+                if meets:
+                    break
+            if meets:
+                continue
+            tries += 1
+            # The deleted cell's reach: no point farther than it can take its pixels.
+            box = boxes[i]
+            reach = -np.inf
+            for y in range(box[0], box[1]):
+                for x in range(box[2], box[3]):
+                    if labels[y, x] != i:
+                        continue
+                    dx = x - xy[i, 0]
+                    dy = y - xy[i, 1]
+                    r = math.sqrt(dx * dx + dy * dy) + math.sqrt(d2[y * labels.shape[1] + x])
+                    if r > reach:
+                        reach = r
+            # This deletion's pixels against every point inserted so far and this one ...
+            c = 0
+            for k in range(count):
+                dx = inserted_x[k] - xy[i, 0]
+                dy = inserted_y[k] - xy[i, 1]
+                if dx * dx + dy * dy <= reach * reach:
+                    near_x[c] = inserted_x[k]
+                    near_y[c] = inserted_y[k]
+                    near_i[c] = inserted_index[k]
+                    c += 1
+            near_x[c] = px
+            near_y[c] = py
+            near_i[c] = i
+            if _cell_conflicts(i, box, labels, d2, slot, table, near_x, near_y, near_i, c + 1):
+                continue
+            # ... and this insertion against the pixels of every cell deleted so far.
+            one_x[0] = px
+            one_y[0] = py
+            one_i[0] = i
+            clash = False
+            for k in range(count):
+                s = sites[k]
+                dx = xy[s, 0] - px
+                dy = xy[s, 1] - py
+                if dx * dx + dy * dy > deleted_reach[k] * deleted_reach[k]:
+                    continue
+                if _cell_conflicts(s, boxes[s], labels, d2, slot, table, one_x, one_y, one_i, 1):
+                    clash = True
+                    break
+            if clash:
+                continue
+            used[i] = True
+            for k in range(kk):
+                if receives[i, k]:
+                    used[table[i, k]] = True
+            for z in range(z0, z1):
+                used[loser_idx[z]] = True
+            taken[i] = True
+            sites[count] = i
+            cands[count] = m
+            inserted_x[count] = px
+            inserted_y[count] = py
+            inserted_index[count] = i
+            deleted_reach[count] = reach
+            count += 1
+            break
+    return count
+
+
+@_pjit
+def nearest_labels(xy, height, width, head, nxt, gsize, gw, gh, out):
+    """Exact discrete Voronoi labels: per pixel the nearest site, ties to the lowest index.
+
+    Per grid bucket (centre c, half-diagonal r): with d the distance from c to its nearest
+    site, every pixel of the bucket has a site within d + r, so its nearest site lies
+    within d + 2r of c; only those sites are compared, with integer squared distances.
+
+    Rows of buckets run in parallel (numba's threads): each pixel is written by its own
+    bucket alone, from the inputs alone, so the labels are the same for any thread count.
+    """
+    half = 0.5 * gsize
+    r = half * math.sqrt(2.0)
+    for by in _prange(gh):
+        cand = np.empty(256, np.int64)
+        for bx in range(gw):
+            cx = bx * gsize + half - 0.5
+            cy = by * gsize + half - 0.5
+            # The nearest site to the bucket's centre: rings of buckets until none can hold
+            # a nearer one.
+            best = np.inf
+            ring = 0
+            while True:
+                for yy in range(by - ring, by + ring + 1):
+                    if yy < 0 or yy >= gh:
+                        continue
+                    step = 1 if yy == by - ring or yy == by + ring else 2 * ring
+                    for xx in range(bx - ring, bx + ring + 1, max(step, 1)):
+                        if xx < 0 or xx >= gw:
+                            continue
+                        k = head[yy * gw + xx]
+                        while k >= 0:
+                            dx = xy[k, 0] - cx
+                            dy = xy[k, 1] - cy
+                            d = math.sqrt(dx * dx + dy * dy)
+                            if d < best:
+                                best = d
+                            k = nxt[k]
+                # Buckets of the next ring lie at least (ring + 0.5) buckets away.
+                if best <= (ring + 0.5) * gsize or (ring > gw and ring > gh):
+                    break
+                ring += 1
+            reach = best + 2.0 * r + 1e-6
+            while True:
+                m = _grid_query(head, nxt, gsize, gw, gh, xy, cx, cy, reach, -1, cand)
+                if m >= 0:
+                    break
+                cand = np.empty(2 * cand.shape[0], np.int64)
+            # Candidates by index, so the first of equal distances is the lowest index.
+            cand[:m].sort()
+            for y in range(by * gsize, min((by + 1) * gsize, height)):
+                for x in range(bx * gsize, min((bx + 1) * gsize, width)):
+                    bi = -1
+                    bd = 0
+                    for i in range(m):
+                        k = cand[i]
+                        ex = xy[k, 0] - x
+                        ey = xy[k, 1] - y
+                        d2 = ex * ex + ey * ey
+                        if bi < 0 or d2 < bd:
+                            bi = k
+                            bd = d2
+                    out[y * width + x] = bi
+
+
+@_pjit
+def reference_sums(flat, weight, wc, q):
+    """Per pixel ``p``: ``wc[c, p] = weight[p] * flat[p, c]`` and ``q[p]``, the sum over
+    the channels, in order, of ``wc[c, p] * flat[p, c]``, in float64 as numpy's code
+    (:meth:`vitrail._energy.Reference.from_image`) adds them; pixels run in parallel."""
+    channels = flat.shape[1]
+    for p in _prange(flat.shape[0]):
+        wp = np.float64(weight[p])
+        f = np.float64(flat[p, 0])
+        v = f * wp
+        wc[0, p] = v
+        acc = v * f
+        for c in range(1, channels):
+            f = np.float64(flat[p, c])
+            v = f * wp
+            wc[c, p] = v
+            acc += v * f
+        q[p] = acc
+
+
+@_jit
+def cell_boxes(labels, xy, out):
+    """(N, 4) y0, y1, x0, x1 of each cell's bounding box in one pass over the labels
+    (:func:`vitrail._optimize._cell_boxes`); a cell with no pixel gets its site's pixel."""
+    n = xy.shape[0]
+    for i in range(n):
+        out[i, 0] = labels.shape[0]
+        out[i, 1] = -1
+        out[i, 2] = labels.shape[1]
+        out[i, 3] = -1
+    for y in range(labels.shape[0]):
+        for x in range(labels.shape[1]):
+            k = labels[y, x]
+            if y < out[k, 0]:
+                out[k, 0] = y
+            if y + 1 > out[k, 1]:
+                out[k, 1] = y + 1
+            if x < out[k, 2]:
+                out[k, 2] = x
+            if x + 1 > out[k, 3]:
+                out[k, 3] = x + 1
+    for i in range(n):
+        if out[i, 1] < 0:
+            out[i, 0] = xy[i, 1]
+            out[i, 1] = xy[i, 1] + 1
+            out[i, 2] = xy[i, 0]
+            out[i, 3] = xy[i, 0] + 1
+
+
+@_pjit
+def pixel_errors(labels, color, wt, colors, err):
+    """Per pixel ``p`` of cell ``k``: ``wt[p]`` times the squared distance, summed over the
+    channels in order, in float64, from ``color[p]`` to ``colors[k]`` (the relocation's
+    candidates, :func:`vitrail._relocate._candidates`); pixels run in parallel."""
+    channels = color.shape[1]
+    for p in _prange(labels.shape[0]):
+        k = labels[p]
+        d = np.float64(color[p, 0]) - colors[k, 0]
+        acc = d * d
+        for c in range(1, channels):
+            d = np.float64(color[p, c]) - colors[k, c]
+            acc += d * d
+        err[p] = wt[p] * acc
