@@ -505,12 +505,10 @@ def _mean_color(k, W, S, colors, color, site_pixel, channels):
 
 
 @_jit
-def _best_move(s, n_cand, cands, work, width, height, occ, xy, refs, color, W, S, Q, colors,
+def _best_move_by_move(s, n_cand, cands, work, width, height, occ, xy, refs, color, W, S, Q, colors,
                cell_e, paper, tie):  # fmt: skip
-    """The exact change of E_color of each of the 8 moves of ``s``; returns the chosen
-    move (the lowest direction within ``tie`` of the smallest, as
-    :func:`vitrail._optimize.best_moves`; -1: none possible) and its change."""
-    pix, other, acc, partner, part, dE = work
+    """:func:`_best_move` one move at a time, for a cell with very many partners."""
+    pix, other, acc, partner, part, dE = work[:6]
     channels = color.shape[1]
     sx = xy[s, 0]
     sy = xy[s, 1]
@@ -528,6 +526,126 @@ def _best_move(s, n_cand, cands, work, width, height, occ, xy, refs, color, W, S
             o = partner[k]
             d += _partner_energy(o, k, part, W, S, Q, colors, channels, paper) - cell_e[o]
         dE[j] = d
+    return _chosen(dE, tie)
+
+
+@_jit
+def _best_move(s, n_cand, cands, work, width, height, occ, xy, refs, color, W, S, Q, colors,
+               cell_e, paper, tie):  # fmt: skip
+    """The exact change of E_color of each of the 8 moves of ``s``; returns the chosen
+    move (the lowest direction within ``tie`` of the smallest, as
+    :func:`vitrail._optimize.best_moves`; -1: none possible) and its change.
+
+    One pass over the candidates adds each to the sums of the moves that change its
+    owner, in candidate order per move and per partner cell, as :func:`_trade` adds a
+    move's changes: the very same sums (and partners in the order they come), read once.
+    """
+    dE = work[5]
+    slot, acc8, part8, first8, plist = work[6], work[7], work[8], work[9], work[10]
+    c_pix, c_inner, c_other, c_d2o = cands
+    wt, wc, q = refs
+    channels = color.shape[1]
+    sx = xy[s, 0]
+    sy = xy[s, 1]
+    # The partner cells, and each candidate's.
+    n_p = 0
+    last = -1
+    last_k = -1
+    for c in range(n_cand):
+        o = c_other[c]
+        if o != last:
+            k = 0
+            while k < n_p and plist[k] != o:
+                k += 1
+            if k == n_p:
+                if n_p == plist.shape[0]:
+                    return _best_move_by_move(s, n_cand, cands, work, width, height, occ, xy,
+                                              refs, color, W, S, Q, colors, cell_e, paper,
+                                              tie)  # fmt: skip
+                plist[k] = o
+                n_p += 1
+            last = o
+            last_k = k
+        slot[c] = last_k
+    valid = np.zeros(8, np.bool_)
+    for j in range(8):
+        tx = sx + _DX[j]
+        ty = sy + _DY[j]
+        valid[j] = 0 <= tx < width and 0 <= ty < height and occ[ty * width + tx] < 0
+        for m in range(5):
+            acc8[j, m] = 0.0
+        for k in range(n_p):
+            first8[j, k] = n_cand
+            for m in range(5):
+                part8[j, k, m] = 0.0
+    three = channels == 3
+    for c in range(n_cand):
+        p = c_pix[c]
+        py = p // width
+        px = p - py * width
+        o = c_other[c]
+        d2o = c_d2o[c]
+        inner = c_inner[c]
+        k = slot[c]
+        bx = px - sx
+        by = py - sy
+        # The values are loaded once, and with the sign folded in, as sign * v.
+        sign = -1.0 if inner else 1.0
+        pw = sign * wt[p]
+        pq = sign * q[p]
+        v0 = sign * wc[0, p]
+        v1 = sign * wc[1, p] if three else 0.0
+        v2 = sign * wc[2, p] if three else 0.0
+        for j in range(8):
+            ex = bx - _DX[j]
+            ey = by - _DY[j]
+            d2t = ex * ex + ey * ey
+            wins = d2t < d2o or (d2t == d2o and s < o)
+            if inner == wins or not valid[j]:
+                continue
+            if first8[j, k] == n_cand:
+                first8[j, k] = c
+            a = acc8[j]
+            b = part8[j, k]
+            a[0] += pw
+            b[0] -= pw
+            a[1] += v0
+            b[1] -= v0
+            if three:
+                a[2] += v1
+                b[2] -= v1
+                a[3] += v2
+                b[3] -= v2
+            a[4] += pq
+            b[4] -= pq
+    for j in range(8):
+        dE[j] = np.inf
+        if not valid[j]:
+            continue
+        t = (sy + _DY[j]) * width + sx + _DX[j]
+        d = _moved_energy(s, t, acc8[j], W, S, Q, color, channels, paper)
+        d -= cell_e[s]
+        # Partners in the order of their first change, as _trade lists them.
+        after = -1
+        while True:
+            k_next = -1
+            for k in range(n_p):
+                f = first8[j, k]
+                if f < n_cand and f > after and (k_next < 0 or f < first8[j, k_next]):
+                    k_next = k
+            if k_next < 0:
+                break
+            after = first8[j, k_next]
+            o = plist[k_next]
+            d += _partner_energy(o, k_next, part8[j], W, S, Q, colors, channels, paper)
+            d -= cell_e[o]
+        dE[j] = d
+    return _chosen(dE, tie)
+
+
+@_jit
+def _chosen(dE, tie):
+    """The lowest direction within ``tie`` of the smallest finite change (-1: none)."""
     low = np.inf
     for j in range(8):
         low = min(low, dE[j])
@@ -535,6 +653,10 @@ def _best_move(s, n_cand, cands, work, width, height, occ, xy, refs, color, W, S
         if dE[j] < np.inf and dE[j] <= low + tie:
             return j, dE[j]
     return -1, np.inf
+
+
+#: Partner cells :func:`_best_move` handles in one pass (more: one move at a time).
+_PARTNERS = 48
 
 
 @_jit
@@ -553,6 +675,11 @@ def _work(cap):
         np.empty(cap, np.int64),
         np.empty((cap, 5), np.float64),
         np.empty(8, np.float64),
+        np.empty(cap, np.int64),  # _best_move: each candidate's partner slot ...
+        np.empty((8, 5), np.float64),  # ... the moving cell's sums per move ...
+        np.empty((8, _PARTNERS, 5), np.float64),  # ... the partners' ...
+        np.empty((8, _PARTNERS), np.int64),  # ... their first change per move ...
+        np.empty(_PARTNERS, np.int64),  # ... and the partner cells
     )
     return cands, work
 
@@ -563,7 +690,7 @@ def _apply(s, j, n, pix, other, work, labels, width, xy, occ, box, head, nxt, gs
     """Move ``s`` by move ``j`` whose changes are ``pix, other`` (from :func:`_changes`):
     labels, sums, energies, colours, position, occupancy, grid and boxes.  Returns the
     number of partners, left in ``work``'s partner array."""
-    _, _, acc, partner, part, _ = work
+    acc, partner, part = work[2], work[3], work[4]
     channels = color.shape[1]
     sx = xy[s, 0]
     sy = xy[s, 1]
