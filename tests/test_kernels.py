@@ -130,6 +130,50 @@ def test_switching_numba_off_runs_the_numpy_code(tmp_path):
 
 
 @needs_numba
+def test_numba_loads_on_the_first_call_and_compiles_every_kernel():
+    # Importing the kernels does not import numba; the first call of any kernel turns
+    # every one into a numba dispatcher (compiled kernels call each other by name).
+    code = (
+        "import sys\n"
+        "import numpy as np\n"
+        "from vitrail import _kernels\n"
+        "assert _kernels.AVAILABLE and 'numba' not in sys.modules\n"
+        "grid = _kernels.Grid(np.array([[1, 2], [5, 3]]), (8, 8), 4.0)\n"
+        "from numba.core.registry import CPUDispatcher\n"
+        "names = [n for n in _kernels._KERNELS if not isinstance(getattr(_kernels, n),\n"
+        "         CPUDispatcher)]\n"
+        "assert names == [], names\n"
+        "assert grid.head.max() >= 0 and _kernels.local_sweep.py_func.__name__ == 'local_sweep'\n"
+        "print(len(_kernels._KERNELS))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert int(out.stdout) >= len(_kernels.__all__) - 2  # every public kernel, and helpers
+
+
+@needs_numba
+def test_a_numba_that_fails_to_import_falls_back_to_numpy():
+    # Installed (so AVAILABLE is True) but broken: the first call runs the Python source,
+    # says so once, and the engine goes on with its numpy code.
+    code = (
+        "import sys\n"
+        "import numpy as np, vitrail\n"
+        "from vitrail import _kernels\n"
+        "assert _kernels.AVAILABLE\n"
+        "sys.modules['numba'] = None  # import numba now raises ImportError\n"
+        "img = np.random.default_rng(0).random((40, 50, 3)).astype(np.float32)\n"
+        "p = vitrail.optimize(img, cell_size=8)\n"
+        "assert not _kernels.AVAILABLE\n"
+        "assert p.history['local'] <= p.history['global'] <= p.history['initial']\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
+    assert "numba does not load" in out.stderr
+
+
+@needs_numba
 def test_both_paths_reach_similar_energies(shapes):
     # Site by site (compiled) and by groups (numpy) are different orders of the same
     # exact step: different local optima, of about the same quality.

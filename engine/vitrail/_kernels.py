@@ -11,9 +11,10 @@ module rather than beside the modules they serve, on purpose:
   0): the tests switch every kernel off at once with ``monkeypatch.setattr(_kernels,
   "AVAILABLE", False)``, and hosts report that one flag (the GIMP installer, the engine
   process);
-* numba is imported, and its on-disk cache (``cache=True``: ``*.nbi``/``*.nbc`` files in
-  ``__pycache__``, left out of the sdist) is looked up, from one source file, only when
-  the first module that needs a kernel is imported;
+* numba is imported (about 0.2 s), and its on-disk cache (``cache=True``: ``*.nbi``/
+  ``*.nbc`` files in ``__pycache__``, left out of the sdist) is looked up, from one source
+  file, only when the first kernel is called: importing this module, or any that uses
+  it, does not import numba;
 * compiled functions share compiled helpers (:class:`Grid`, used by ``nearest_labels``
   and ``local_sweep``; ``_energy_of``), which numba can only call as compiled functions.
 
@@ -37,36 +38,91 @@ grows and the site is evaluated again.
 
 numba (0.59 or newer) is optional: without it, or with ``VITRAIL_NUMBA=0``,
 :data:`AVAILABLE` is False and the optimiser runs its numpy code (GIMP's and Blender's
-Python may lack numba).  Each compiled function keeps its Python source as ``py_func``;
+Python may lack numba).  :data:`AVAILABLE` is decided from numba's package metadata; a
+numba that is installed but fails to import (say, built for another numpy) is found on
+the first call, which then runs the Python source and sets :data:`AVAILABLE` to False,
+logging a warning.  Each compiled function keeps its Python source as ``py_func``;
 the tests run both and compare.
 """
 
 from __future__ import annotations
 
+import functools
+import importlib.metadata
+import importlib.util
+import logging
 import math
 import os
+import threading
 
 import numpy as np
 
-try:
+log = logging.getLogger("vitrail")
+
+
+def _numba_usable() -> bool:
+    """Whether the compiled loops run, decided without importing numba (about 0.2 s):
+    numba installed (its version from its metadata) and 0.59 or newer, and
+    ``VITRAIL_NUMBA`` not 0."""
     if os.environ.get("VITRAIL_NUMBA", "1") == "0":
-        raise ImportError("VITRAIL_NUMBA=0")
-    import numba
+        return False
+    try:
+        if importlib.util.find_spec("numba") is None:
+            return False
+        version = importlib.metadata.version("numba")
+    except (ImportError, ValueError, importlib.metadata.PackageNotFoundError):
+        return False  # no numba, or one without metadata (not as pip installs it)
+    try:
+        return tuple(int(v) for v in version.split(".")[:2]) >= (0, 59)
+    except ValueError:  # a version such as "0.60.0rc1" still parses; anything else: no
+        return False
 
-    if tuple(int(v) for v in numba.__version__.split(".")[:2]) < (0, 59):
-        raise ImportError(f"numba {numba.__version__} is older than 0.59")
 
-    def _jit(fn):
-        return numba.njit(cache=True, nogil=True)(fn)
+AVAILABLE = _numba_usable()
 
-    AVAILABLE = True
-except ImportError:  # numba missing or switched off: the numpy code runs instead
+# Name -> Python function of every kernel, in definition order.  numba is imported, and
+# every kernel becomes a numba dispatcher in this module's globals, on the first call of
+# any kernel (_load): compiled code calls other kernels (_grid_query, _energy_of...) by
+# the global name, which numba resolves when it compiles, so all must be dispatchers by
+# then.  Until then each name holds a stand-in that loads, then calls the dispatcher.
+_KERNELS: dict[str, object] = {}
+_loaded = False
+_load_lock = threading.Lock()
 
-    def _jit(fn):
-        fn.py_func = fn
-        return fn
 
-    AVAILABLE = False
+def _load() -> None:
+    global _loaded, AVAILABLE
+    with _load_lock:
+        if _loaded:
+            return
+        try:
+            import numba
+        except ImportError as e:  # found but broken (e.g. a numpy it does not support)
+            AVAILABLE = False
+            log.warning("vitrail: numba does not load (%s); the numpy code runs instead", e)
+        else:
+            for name, fn in _KERNELS.items():
+                globals()[name] = numba.njit(cache=True, nogil=True)(fn)
+        _loaded = True
+
+
+def _jit(fn):
+    fn.py_func = fn
+    if not AVAILABLE:
+        return fn  # the numpy code runs; tests may still call py_func
+    _KERNELS[fn.__name__] = fn
+
+    @functools.wraps(fn)
+    def first_call(*args):
+        _load()
+        compiled = globals()[fn.__name__]
+        # numba did not load: this one call runs the Python source (the same results);
+        # AVAILABLE is now False, so later calls take the numpy code.
+        return (fn if compiled is first_call else compiled)(*args)
+
+    first_call.py_func = fn
+    return first_call
+
 
 __all__ = [
     "AVAILABLE",
