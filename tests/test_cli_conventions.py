@@ -73,6 +73,30 @@ def test_version_loads_neither_numpy_nor_numba():
     assert run.stdout.endswith("[]\n"), run.stdout
 
 
+def test_a_still_image_imports_neither_numba_nor_animation_gl_or_video():
+    # What a still image imports (the package, its API, the mosaic command) waits with
+    # numba and scipy's submodules until the first mosaic, and never loads the animation,
+    # the GL backend or the video writer.
+    code = (
+        "import sys, vitrail\n"
+        "vitrail.Params, vitrail.Pattern, vitrail.optimize, vitrail.render\n"
+        "vitrail.stained_glass, vitrail.flat_image\n"
+        "import vitrail.cli.mosaic, vitrail._render, vitrail._voronoi, vitrail._svg\n"
+        "from vitrail import _kernels\n"
+        "_kernels.AVAILABLE, _kernels.local_sweep.py_func\n"
+        "late = ('numba', 'llvmlite', 'scipy.ndimage', 'scipy.sparse', 'scipy.spatial',\n"
+        "        'scipy.cluster', 'vitrail._optimize')\n"
+        "never = ('vitrail._animate', 'vitrail.gl', 'moderngl', 'av', 'vitrail.cli._sequence')\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('numba', 'llvmlite', 'av')\n"
+        "             or m in late + never or m.startswith('vitrail.gl.')))\n"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=60
+    )
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.endswith("[]\n"), run.stdout
+
+
 # --- -v ----------------------------------------------------------------------------------
 
 

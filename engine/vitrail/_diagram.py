@@ -24,7 +24,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import Delaunay, QhullError, cKDTree
 
 __all__ = [
     "BORDER_BOTTOM",
@@ -225,6 +224,8 @@ def _collinear_neighbours(sites: np.ndarray) -> np.ndarray | None:
 
 def _delaunay_neighbours(sites: np.ndarray) -> np.ndarray:
     """Delaunay neighbours as a padded ``(N, K)`` table."""
+    from scipy.spatial import Delaunay, QhullError, cKDTree  # on first use, not at import
+
     n = len(sites)
     try:
         # QJ joggles the input: collinear and cocircular sets still triangulate.

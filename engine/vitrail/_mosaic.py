@@ -9,7 +9,6 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from . import _optimize
 from ._pattern import Pattern
 from ._pixels import ImageError, from_working, to_working
 from ._progress import ProgressCallback, Reporter
@@ -118,6 +117,8 @@ def optimize(
     >>> len(pattern) > 4
     True
     """
+    from . import _optimize  # with scipy.ndimage and .sparse: loaded by the first mosaic
+
     p = _params(params, overrides)
     color, alpha, _ = to_working(image)
     with _gl_thread(p):
@@ -141,6 +142,8 @@ def refine(
             f"the image is {color.shape[1]}x{color.shape[0]} but the site layout was made for "
             f"{pattern.shape[1]}x{pattern.shape[0]}; use the image the sites belong to"
         )
+    from . import _optimize
+
     with _gl_thread(p):
         return _optimize.refine(color, alpha, pattern, p, _backend(p), Reporter(progress))
 

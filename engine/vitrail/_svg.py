@@ -19,7 +19,6 @@ import os
 from xml.sax.saxutils import escape
 
 import numpy as np
-from scipy.cluster.vq import vq
 
 from ._diagram import Diagram, voronoi_diagram
 from ._pattern import Pattern, write_atomic
@@ -186,6 +185,8 @@ def quantise_palette(
         centres, index = unique, inverse
     else:
         # k-means over the distinct colours, each weighted by the total weight it carries.
+        from scipy.cluster.vq import vq  # only a palette pays scipy.cluster's import
+
         uw = np.bincount(inverse, wt, len(unique))
         centres = _kmeans_pp(unique, uw, size, np.random.default_rng(seed))
         label = np.zeros(len(unique), np.int64)

@@ -11,10 +11,12 @@ from __future__ import annotations
 from typing import Protocol
 
 import numpy as np
-from scipy import ndimage
-from scipy.spatial import Delaunay, cKDTree
 
 from . import _kernels
+
+# scipy's submodules are imported where they are used (scipy.ndimage alone takes about
+# 0.2 s): with numba, a still image's labels need neither the distance transform nor the
+# k-d tree.
 
 __all__ = ["VoronoiBackend", "CpuBackend", "tie_key", "KEY_SHIFT"]
 
@@ -62,6 +64,8 @@ class CpuBackend:
         owner[xy[::-1, 1], xy[::-1, 0]] = np.arange(len(xy) - 1, -1, -1, dtype=np.int32)
         if len(xy) == 1:
             return np.zeros((h, w), np.int32)
+        from scipy import ndimage
+
         nearest = ndimage.distance_transform_edt(
             owner < 0, return_distances=False, return_indices=True
         )
@@ -109,6 +113,8 @@ def site_neighbours(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     m = len(first)
     tri = None
     if m > 8:
+        from scipy.spatial import Delaunay
+
         try:
             # QJ joggles the input: collinear and cocircular sets still triangulate.
             tri = Delaunay(xy[first].astype(np.float64), qhull_options="QJ")
@@ -176,6 +182,8 @@ def apply_tie_rule(labels: np.ndarray, xy: np.ndarray) -> np.ndarray:
 def _lowest_equidistant(xs, ys, nearest, xy):
     """Lowest index among all sites exactly as near to each pixel as ``nearest``."""
     n = len(xy)
+    from scipy.spatial import cKDTree
+
     d2 = (xy[nearest, 0] - xs) ** 2 + (xy[nearest, 1] - ys) ** 2
     tree = cKDTree(xy.astype(np.float64))
     pts = np.stack([xs, ys], axis=1).astype(np.float64)
