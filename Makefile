@@ -6,8 +6,8 @@ PYTHON := $(BIN)/python
 # Kept for the host-adapter fragments in mk/ (they expect VENV and PY).
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: all venv gl-deps demo test test-fast test-oldest bench lint format clean docs \
-	sdist-check
+.PHONY: all venv gl-deps demo test test-fast test-oldest bench bench-speed lint format clean \
+	docs sdist-check
 
 all: test
 
@@ -50,13 +50,25 @@ test-fast: venv gl-deps
 
 ## make bench: the benchmark tables (see bench/README.md).  scikit-image gives the fidelity
 ## table its SSIM; it serves the bench only, so it is not a dependency of vitrail.
-bench: venv
+bench: venv bench-speed
 	$(BIN)/pip install -q scikit-image
 	$(PYTHON) bench/bench_engine.py
 	$(PYTHON) bench/bench_fidelity.py
 	$(PYTHON) bench/bench_effects.py
 	$(PYTHON) bench/bench_gpu.py --quick
 	$(PYTHON) bench/bench_reliability.py
+
+## make bench-speed: vitrail mosaic against G'MIC's stained_glass as whole processes, and
+## start-up (bench/out/speed.md).  G'MIC (PyPI gmic) is the reference only, so it lives in
+## a venv of its own, bench/.venv-gmic, never in vitrail's.
+GMIC_VENV := bench/.venv-gmic
+$(GMIC_VENV)/.installed-stamp:
+	$(PY) -m venv $(GMIC_VENV)
+	$(GMIC_VENV)/bin/pip install -q gmic
+	touch $@
+
+bench-speed: venv $(GMIC_VENV)/.installed-stamp
+	$(PYTHON) bench/bench_speed.py --gmic-python $(GMIC_VENV)/bin/python
 
 ## make docs: the API reference from the numpydoc docstrings (Sphinx autodoc + napoleon) in
 ## build/docs/; any warning fails the build.
@@ -84,7 +96,7 @@ format: venv
 	$(BIN)/ruff check --fix engine tests bench gimp_plugin blender_addon packaging docs/conf.py
 
 clean:
-	rm -rf $(VENV) build dist engine/*.egg-info .pytest_cache bench/out
+	rm -rf $(VENV) $(GMIC_VENV) build dist engine/*.egg-info .pytest_cache bench/out
 
 -include mk/*.mk
 
