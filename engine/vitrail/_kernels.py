@@ -14,9 +14,10 @@ they serve, on purpose:
   0): the tests switch every kernel off at once with ``monkeypatch.setattr(_kernels,
   "AVAILABLE", False)``, and hosts report that one flag (the GIMP installer, the engine
   process);
-* numba is imported, and its on-disk cache (``cache=True``: ``*.nbi``/``*.nbc`` files in
-  ``__pycache__``, left out of the sdist) is looked up, from one source file, only when
-  the first module that needs a kernel is imported;
+* numba is imported (about 0.2 s), and its on-disk cache (``cache=True``: ``*.nbi``/
+  ``*.nbc`` files in ``__pycache__``, left out of the sdist) is looked up, from one source
+  file, only when the first kernel is called: importing this module, or any that uses
+  it, does not import numba;
 * compiled functions share compiled helpers (:class:`Grid`, used by ``nearest_labels``
   and ``local_sweep``; ``_energy_of``), which numba can only call as compiled functions.
 
@@ -40,55 +41,123 @@ grows and the site is evaluated again.
 
 numba (0.59 or newer) is optional: without it, or with ``VITRAIL_NUMBA=0``,
 :data:`AVAILABLE` is False and the optimiser runs its numpy code (GIMP's and Blender's
-Python may lack numba).  Each compiled function keeps its Python source as ``py_func``;
+Python may lack numba).  :data:`AVAILABLE` is decided from numba's package metadata; a
+numba that is installed but fails to import (say, built for another numpy) is found on
+the first call, which then runs the Python source and sets :data:`AVAILABLE` to False,
+logging a warning.  Each compiled function keeps its Python source as ``py_func``;
 the tests run both and compare.
 """
 
 from __future__ import annotations
 
+import functools
+import importlib.metadata
+import importlib.util
+import logging
 import math
 import os
 import threading
 
 import numpy as np
 
-try:
+log = logging.getLogger("vitrail")
+
+
+def _numba_usable() -> bool:
+    """Whether the compiled loops run, decided without importing numba (about 0.2 s):
+    numba installed (its version from its metadata) and 0.59 or newer, and
+    ``VITRAIL_NUMBA`` not 0."""
     if os.environ.get("VITRAIL_NUMBA", "1") == "0":
-        raise ImportError("VITRAIL_NUMBA=0")
-    import numba
+        return False
+    try:
+        if importlib.util.find_spec("numba") is None:
+            return False
+        version = importlib.metadata.version("numba")
+    except (ImportError, ValueError, importlib.metadata.PackageNotFoundError):
+        return False  # no numba, or one without metadata (not as pip installs it)
+    try:
+        return tuple(int(v) for v in version.split(".")[:2]) >= (0, 59)
+    except ValueError:  # a version such as "0.60.0rc1" still parses; anything else: no
+        return False
 
-    if tuple(int(v) for v in numba.__version__.split(".")[:2]) < (0, 59):
-        raise ImportError(f"numba {numba.__version__} is older than 0.59")
 
-    def _jit(fn):
-        return numba.njit(cache=True, nogil=True)(fn)
+AVAILABLE = _numba_usable()
 
-    def _pjit(fn):
-        """The few kernels that run on numba's threads: one call at a time (numba's
-        default threading layer aborts the process on calls from two threads at once, as
-        a host's preview thread could make), on :func:`threads` threads."""
-        compiled = numba.njit(parallel=True, cache=True, nogil=True)(fn)
+# Name -> (Python function, runs on numba's threads) of every kernel, in definition order.
+# numba is imported, and every kernel becomes a numba dispatcher in this module's
+# globals, on the first call of any kernel (_load): compiled code calls other kernels
+# (_grid_query, _energy_of...) by the global name, which numba resolves when it compiles,
+# so all must be dispatchers by then.  Until then each name holds a stand-in that loads,
+# then calls the dispatcher.
+_KERNELS: dict[str, tuple[object, bool]] = {}
+_loaded = False
+_load_lock = threading.Lock()
+_prange = range  # numba.prange once numba is loaded (the Python source runs either)
 
-        def run(*args):
-            with _PARALLEL:
-                numba.set_num_threads(min(threads(), numba.config.NUMBA_NUM_THREADS))
-                return compiled(*args)
 
-        run.py_func = fn
-        run.__name__, run.__doc__ = fn.__name__, fn.__doc__
-        return run
+def _load() -> None:
+    global _loaded, AVAILABLE, _prange
+    with _load_lock:
+        if _loaded:
+            return
+        try:
+            import numba
+        except ImportError as e:  # found but broken (e.g. a numpy it does not support)
+            AVAILABLE = False
+            log.warning("vitrail: numba does not load (%s); the numpy code runs instead", e)
+        else:
+            _prange = numba.prange
+            for name, (fn, parallel) in _KERNELS.items():
+                if parallel:
+                    compiled = numba.njit(parallel=True, cache=True, nogil=True)(fn)
+                    globals()[name] = _one_at_a_time(numba, compiled, fn)
+                else:
+                    globals()[name] = numba.njit(cache=True, nogil=True)(fn)
+        _loaded = True
 
-    _prange = numba.prange
-    AVAILABLE = True
-except ImportError:  # numba missing or switched off: the numpy code runs instead
 
-    def _jit(fn):
-        fn.py_func = fn
-        return fn
+def _one_at_a_time(numba, compiled, fn):
+    """A kernel on numba's threads, called from Python only: one call at a time (numba's
+    default threading layer aborts the process on calls from two threads at once, as a
+    host's preview thread could make), on :func:`threads` threads."""
 
-    _pjit = _jit
-    _prange = range
-    AVAILABLE = False
+    @functools.wraps(fn)
+    def run(*args):
+        with _PARALLEL:
+            numba.set_num_threads(min(threads(), numba.config.NUMBA_NUM_THREADS))
+            return compiled(*args)
+
+    run.py_func = fn
+    return run
+
+
+def _register(fn, parallel: bool):
+    fn.py_func = fn
+    if not AVAILABLE:
+        return fn  # the numpy code runs; tests may still call py_func
+    _KERNELS[fn.__name__] = (fn, parallel)
+
+    @functools.wraps(fn)
+    def first_call(*args):
+        _load()
+        compiled = globals()[fn.__name__]
+        # numba did not load: this one call runs the Python source (the same results);
+        # AVAILABLE is now False, so later calls take the numpy code.
+        return (fn if compiled is first_call else compiled)(*args)
+
+    first_call.py_func = fn
+    return first_call
+
+
+def _jit(fn):
+    """A compiled kernel (numba, ``cache=True, nogil=True``), loaded on first use."""
+    return _register(fn, False)
+
+
+def _pjit(fn):
+    """A compiled kernel that runs its ``_prange`` loops on numba's threads."""
+    return _register(fn, True)
+
 
 __all__ = [
     "AVAILABLE",

@@ -25,7 +25,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import ndimage, sparse
 
 from . import _kernels, _relocate
 from ._detail import detail_density
@@ -258,6 +257,8 @@ def _batches(xy: np.ndarray, active: np.ndarray, rng: np.random.Generator) -> li
     if len(idx) == 0:
         return []
     indptr, indices = site_neighbours(xy)
+    from scipy import sparse  # on first use: a still's import stays light
+
     a = sparse.csr_matrix((np.ones(len(indices), np.int8), indices, indptr), shape=(n, n))
     a = ((a + a.T) > 0).astype(np.int8)
     a2 = ((a @ a + a) > 0).tocsr()[idx][:, idx].tocsr()
@@ -534,6 +535,8 @@ class _LocalStep:
         # The cells a site deals with, in a table (nb, K): labels within 2 px of its cell
         # (its Voronoi neighbours own pixels next to it, so the nearest other site of any
         # pixel of the cell is among them) and the owners of its joinable pixels.
+        from scipy import ndimage
+
         touch = (ndimage.maximum_filter(inner, (1, 5, 5), mode="constant") & other) | joinable
         tk, tr, tc = np.nonzero(touch)
         pairs = np.unique(tk.astype(np.int64) * n + lw[tk, tr, tc])
@@ -720,6 +723,8 @@ def _cell_boxes(labels: np.ndarray, xy: np.ndarray) -> np.ndarray:
     if _kernels.AVAILABLE:  # one pass over the labels, without find_objects' copy
         _kernels.cell_boxes(labels, np.asarray(xy, np.int64), out)
         return out
+    from scipy import ndimage
+
     for i, sl in enumerate(ndimage.find_objects(labels + 1, max_label=n)):
         if sl is None:  # cannot happen for unique sites; keep the site pixel
             x, y = xy[i]
