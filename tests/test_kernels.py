@@ -249,9 +249,9 @@ def test_reporter_still_sees_every_sweep():
 def test_groups_are_the_same_on_both_paths(monkeypatch):
     xy = hex_lattice_sites((120, 150), interval=7, jitter=0.5, seed=4)
     active = np.random.default_rng(1).random(len(xy)) < 0.7
-    fast = opt._batches(xy, active, np.random.default_rng(9))
+    fast = opt.Grouping(xy).batches(active, np.random.default_rng(9))
     monkeypatch.setattr(_kernels, "AVAILABLE", False)
-    slow = opt._batches(xy, active, np.random.default_rng(9))
+    slow = opt.Grouping(xy).batches(active, np.random.default_rng(9))
     assert len(fast) == len(slow) > 1
     for a, b in zip(fast, slow, strict=True):
         np.testing.assert_array_equal(a, b)

@@ -233,8 +233,9 @@ def _one_by_one(state, sweeps, seed):
     grid = _kernels.Grid(xy, (h, w), np.sqrt(h * w / n))
     rng = np.random.default_rng(seed)
     active, energy = np.ones(n, bool), state.energy
+    grouping = opt.Grouping(xy)
     for _ in range(sweeps):
-        order = np.concatenate(opt._batches(xy, active, rng))
+        order = np.concatenate(grouping.batches(active, rng))
         touched = np.zeros(n, bool)
         energy = _kernels.local_sweep(
             order, state.labels.reshape(-1), w, xy, occ, box, grid.head, grid.nxt, grid.size,

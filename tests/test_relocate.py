@@ -132,10 +132,12 @@ def test_both_paths_plan_the_same_round():
 
 def test_relocation_lowers_the_error_and_keeps_the_count():
     img = (np.clip(_image(96, 128, 5), 0, 1) * 255).astype(np.uint8)
-    off = vitrail.optimize(img, cells=150, relocation=0)
-    on = vitrail.optimize(img, cells=150, relocation=3)
-    assert len(off) == len(on) == 150
-    assert on.energy < off.energy
+    # Over a few seeds: on one, a lucky run without relocation can end a little lower.
+    off = [vitrail.optimize(img, cells=150, relocation=0, seed=seed) for seed in range(3)]
+    ons = [vitrail.optimize(img, cells=150, relocation=3, seed=seed) for seed in range(3)]
+    assert all(len(p) == 150 for p in off + ons)
+    assert sum(p.energy for p in ons) < 0.97 * sum(p.energy for p in off)
+    on = ons[0]
     rounds = on.history["relocation"]
     assert rounds and all(r["predicted"] == pytest.approx(r["recomputed"]) for r in rounds)
     again = vitrail.optimize(img, cells=150, relocation=3)

@@ -9,14 +9,18 @@ their best direction. Repeated until E_color falls by less than ``global_toleran
 
 *Local step* (4.3): one site at a time, the *exact* change of E_color of each of its 8
 moves. A one-pixel move shifts each bisector by at most ~0.71 px, so only pixels near the
-cell's boundary can change owner. Per-cell sums make each cell's error O(1). Compiled
-(:mod:`vitrail._kernels`, with numba) the sites are taken one by one, as in the paper, in
-a seeded order (that of the groups below, which the GL backend follows too). In numpy,
-sites whose neighbourhoods do not overlap are evaluated together (a colouring of the
-Delaunay graph's square gives the groups, and each group is checked for overlap before
-its moves are applied), which gives exactly the result of moving them one after the
-other, a stale site being taken again in the next group; for the pixels of a cell the
-nearest other site is found among the labels of their 5x5 window.
+cell's boundary can change owner. Per-cell sums make each cell's error O(1).
+
+One order for every path (the canonical order): each sweep, the sites in the groups of
+:class:`Grouping` (a seeded colouring of the square of the Delaunay graph, so that a
+group's sites are rarely near each other), group after group, each site moved before the
+next is evaluated, as in the paper.  Every path evaluates a group's sites at once against
+the state before the group and then applies them in order, evaluating a site again where
+an earlier move of the group changed what its evaluation read: compiled
+(:mod:`vitrail._kernels`) on all threads; in numpy by arrays (for the pixels of a cell the
+nearest other site is found among the labels of their 5x5 window); on the GPU by the GL
+backend.  So the same seed gives the same sites with or without numba and on any number
+of threads.
 """
 
 from __future__ import annotations
@@ -245,47 +249,56 @@ def global_step(
 # --- local step (4.3) --------------------------------------------------------------------
 
 
-def _batches(xy: np.ndarray, active: np.ndarray, rng: np.random.Generator) -> list[np.ndarray]:
-    """Groups of active sites that are not within two Delaunay edges of each other.
+class Grouping:
+    """The groups of a local step: sites not within two Delaunay edges of each other.
 
-    Greedy colouring of the squared Delaunay graph, visiting sites in a seeded random
-    order; each colour is one group, in visiting order (which is also the order in which
-    the overlap check takes them).
+    The Delaunay graph is that of the sites when the step starts, kept for all its sweeps:
+    sites move a pixel at a time, and the groups only need to make conflicts rare (every
+    path checks each evaluation against the moves before it), so one triangulation serves
+    the whole step.
     """
-    n = len(xy)
-    idx = np.nonzero(active)[0]
-    if len(idx) == 0:
-        return []
-    indptr, indices = site_neighbours(xy)
-    from scipy import sparse  # on first use: a still's import stays light
 
-    a = sparse.csr_matrix((np.ones(len(indices), np.int8), indices, indptr), shape=(n, n))
-    a = ((a + a.T) > 0).astype(np.int8)
-    a2 = ((a @ a + a) > 0).tocsr()[idx][:, idx].tocsr()
-    m = len(idx)
-    order = rng.permutation(m)
-    color = np.full(m, -1, np.int64)
-    ptr, nbrs = a2.indptr.astype(np.int64), a2.indices.astype(np.int64)
-    if _kernels.AVAILABLE:
-        _kernels.greedy_colouring(order, ptr, nbrs, color)
-    else:
-        for v in order.tolist():
-            used = color[nbrs[ptr[v] : ptr[v + 1]]]
-            used = used[used >= 0]
-            if len(used) == 0:
-                color[v] = 0
-                continue
-            free = np.ones(len(used) + 1, bool)
-            free[used[used <= len(used)]] = False
-            color[v] = int(np.argmax(free))
-    rank = np.empty(m, np.int64)
-    rank[order] = np.arange(m)
-    groups = []
-    for c in range(int(color.max()) + 1):
-        members = np.nonzero(color == c)[0]
-        members = idx[members[np.argsort(rank[members])]]
-        groups.append(members)
-    return groups
+    def __init__(self, xy: np.ndarray) -> None:
+        from scipy import sparse  # on first use: a still's import stays light
+
+        n = len(xy)
+        indptr, indices = site_neighbours(xy)
+        a = sparse.csr_matrix((np.ones(len(indices), np.int8), indices, indptr), shape=(n, n))
+        a = ((a + a.T) > 0).astype(np.int8)
+        self.square = ((a @ a + a) > 0).tocsr()
+
+    def batches(self, active: np.ndarray, rng: np.random.Generator) -> list[np.ndarray]:
+        """The active sites in groups: a greedy colouring of the squared graph, visiting
+        sites in a seeded random order; each colour is one group, in visiting order (the
+        order in which every path takes them)."""
+        idx = np.nonzero(active)[0]
+        if len(idx) == 0:
+            return []
+        a2 = self.square[idx][:, idx].tocsr()
+        m = len(idx)
+        order = rng.permutation(m)
+        color = np.full(m, -1, np.int64)
+        ptr, nbrs = a2.indptr.astype(np.int64), a2.indices.astype(np.int64)
+        if _kernels.AVAILABLE:
+            _kernels.greedy_colouring(order, ptr, nbrs, color)
+        else:
+            for v in order.tolist():
+                used = color[nbrs[ptr[v] : ptr[v + 1]]]
+                used = used[used >= 0]
+                if len(used) == 0:
+                    color[v] = 0
+                    continue
+                free = np.ones(len(used) + 1, bool)
+                free[used[used <= len(used)]] = False
+                color[v] = int(np.argmax(free))
+        rank = np.empty(m, np.int64)
+        rank[order] = np.arange(m)
+        groups = []
+        for c in range(int(color.max()) + 1):
+            members = np.nonzero(color == c)[0]
+            members = idx[members[np.argsort(rank[members])]]
+            groups.append(members)
+        return groups
 
 
 @dataclass
@@ -747,7 +760,7 @@ def _local_compiled(
 
     Each sweep takes the sites whose cells changed in the last one (all, at first) and
     moves each before the next is evaluated, in the order of the groups of
-    :func:`_batches` (seeded): the canonical order, which the numpy code and the GL
+    :class:`Grouping` (seeded): the canonical order, which the numpy code and the GL
     backend follow too.  A group's sites are evaluated at once on all threads
     (:func:`vitrail._kernels.evaluate_sites`), then applied in order
     (:func:`vitrail._kernels.walk_group`), a site whose evaluation an earlier move made
@@ -767,6 +780,7 @@ def _local_compiled(
     tie = tie_tolerance(ref, n)
     active = np.ones(n, bool) if active is None else active.copy()
     rng = np.random.default_rng(seed)
+    grouping = Grouping(xy)
     changed = np.zeros(n, np.int64)  # the group (stamp) that last changed a cell ...
     moved = np.zeros(n, np.int64)  # ... or moved a site, or relabelled a pixel
     dirty, dirty_blocks = _kernels.dirty_maps(h, w)
@@ -783,7 +797,7 @@ def _local_compiled(
         start = energy
         floor = move_floor(start, n, steadiness)
         touched = np.zeros(n, bool)
-        for sites in _batches(xy, active, rng):
+        for sites in grouping.batches(active, rng):
             stamp += 1
             out = _GroupResults(len(sites))
 
@@ -850,6 +864,7 @@ def _local_numpy(
     step = _LocalStep(state)
     active = np.ones(step.n, bool) if active is None else active.copy()
     rng = np.random.default_rng(seed)
+    grouping = Grouping(state.xy)
     done = 0
     for sweep in range(sweeps):
         report("local step", sweep / max(sweeps, 1))
@@ -857,7 +872,7 @@ def _local_numpy(
         step.floor = move_floor(start, step.n, steadiness)
         boxes = step.boxes()
         next_active = np.zeros(step.n, bool)
-        for sites in _batches(state.xy, active, rng):
+        for sites in grouping.batches(active, rng):
             step.run_group(sites, boxes, next_active)
         done = sweep + 1
         active = next_active

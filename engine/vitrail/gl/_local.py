@@ -88,7 +88,7 @@ def local_step(
 ):
     """:func:`vitrail._optimize.local_step` with the evaluation and the moves on the GPU.
 
-    The groups are the CPU's (:func:`vitrail._optimize._batches`, same seed, same
+    The groups are the CPU's (:class:`vitrail._optimize.Grouping`, same seed, same
     order), each evaluated in four passes; after a group's moves the labels and the
     second- nearest labels are redrawn by cones. Where a site is stale (an earlier site
     of its group changed a cell it read), the group's moves stop there and the rest of
@@ -121,13 +121,14 @@ def local_step(
         groups.occupied.write(occupied.tobytes())
         active = np.ones(n, bool)
         rng = np.random.default_rng(seed)
+        grouping = _optimize.Grouping(xy)
         tie = _optimize.tie_tolerance(ref, n)
         for sweep in range(sweeps):
             report("local step", sweep / max(sweeps, 1))
             start = energy
             floor = _optimize.move_floor(start, n, steadiness)
             groups.active.clear()
-            pending = _optimize._batches(xy, active, rng)
+            pending = grouping.batches(active, rng)
             while pending:
                 sites = pending.pop(0)
                 best, status, gain, limit = groups.run(
