@@ -891,11 +891,13 @@ _KEEP_READS = 96
 
 
 @_jit
-def evaluate_sites(sites, start, stop, labels, width, xy, occ, box, head, nxt, gsize, gw, gh,
+def evaluate_sites(sites, visit, start, stop, labels, width, xy, occ, box, head, nxt, gsize, gw, gh,
                    color, wt, wc, q, W, S, Q, colors, cell_e, paper, tie, best, gain, n_chg,
                    chg_pix, chg_other, n_pos, pos_out, n_sums, sums_out, win_out,
                    regrown):  # fmt: skip
-    """Evaluate ``sites[start:stop]`` against the current state, changing nothing in it.
+    """Evaluate ``sites[visit[start:stop]]`` against the current state, changing nothing in
+    it (``visit``: a permutation, say by position, so that neighbouring windows follow
+    each other in memory).
 
     Per site i: its move ``best[i]`` (-1: none) and change ``gain[i]``, that move's
     changed pixels (``n_chg[i]`` of ``chg_pix[i], chg_other[i]``; -1: too many), and what
@@ -911,7 +913,8 @@ def evaluate_sites(sites, start, stop, labels, width, xy, occ, box, head, nxt, g
     reads = np.empty(pos_out.shape[1], np.int64)
     win = np.empty(4, np.int64)
     refs = (wt, wc, q)
-    for i in range(start, stop):
+    for t in range(start, stop):
+        i = visit[t]
         s = sites[i]
         j, d, n, nc, nn, nr, g, cands, work, near = _evaluate(
             s, cands, work, near, reads, win, labels, width, height, xy, occ, box, head, nxt,

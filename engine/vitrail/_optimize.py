@@ -801,8 +801,12 @@ def _local_compiled(
             stamp += 1
             out = _GroupResults(len(sites))
 
-            def task(a, b, sites=sites, out=out):
-                _kernels.evaluate_sites(sites, a, b, *shared, tie, *out.arrays(), out.regrown)
+            visit = np.argsort(xy[sites, 1] * w + xy[sites, 0])  # by rows: fewer cache misses
+
+            def task(a, b, sites=sites, visit=visit, out=out):
+                _kernels.evaluate_sites(
+                    sites, visit, a, b, *shared, tie, *out.arrays(), out.regrown
+                )
 
             _kernels.in_parallel(task, len(sites))
             energy, m, e, g = _kernels.walk_group(
