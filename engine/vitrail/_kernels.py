@@ -611,6 +611,7 @@ def _best_move(s, n_cand, cands, work, width, height, occ, xy, refs, color, W, S
     """
     dE = work[5]
     slot, acc8, part8, first8, plist = work[6], work[7], work[8], work[9], work[10]
+    work[11][0] = -1  # no sums to keep, unless the one pass below runs
     c_pix, c_inner, c_other, c_d2o = cands
     wt, wc, q = refs
     channels = color.shape[1]
@@ -636,6 +637,7 @@ def _best_move(s, n_cand, cands, work, width, height, occ, xy, refs, color, W, S
             last = o
             last_k = k
         slot[c] = last_k
+    work[11][0] = n_p
     valid = np.zeros(8, np.bool_)
     for j in range(8):
         tx = sx + _DX[j]
@@ -748,7 +750,8 @@ def _work(cap):
         np.empty((8, 5), np.float64),  # ... the moving cell's sums per move ...
         np.empty((8, _PARTNERS, 5), np.float64),  # ... the partners' ...
         np.empty((8, _PARTNERS), np.int64),  # ... their first change per move ...
-        np.empty(_PARTNERS, np.int64),  # ... and the partner cells
+        np.empty(_PARTNERS, np.int64),  # ... and the partner cells ...
+        np.empty(1, np.int64),  # ... and how many
     )
     return cands, work
 
@@ -760,13 +763,23 @@ def _apply(s, j, n, pix, other, work, labels, width, xy, occ, box, head, nxt, gs
     labels, sums, energies, colours, position, occupancy, grid and boxes.  Returns the
     number of partners, left in ``work``'s partner array."""
     acc, partner, part = work[2], work[3], work[4]
+    n_part = _trade(n, pix, other, refs, color.shape[1], acc, partner, part)
+    _commit(s, j, n, pix, other, n_part, acc, partner, part, labels, width, xy, occ, box,
+            head, nxt, gsize, gw, color, W, S, Q, colors, cell_e, paper, touched)  # fmt: skip
+    return n_part
+
+
+@_jit
+def _commit(s, j, n, pix, other, n_part, acc, partner, part, labels, width, xy, occ, box,
+            head, nxt, gsize, gw, color, W, S, Q, colors, cell_e, paper, touched):  # fmt: skip
+    """:func:`_apply` once the sums are traded: ``acc`` the moving cell's, ``part[k]`` its
+    ``n_part`` partners' (``partner[k]``)."""
     channels = color.shape[1]
     sx = xy[s, 0]
     sy = xy[s, 1]
     tx = sx + _DX[j]
     ty = sy + _DY[j]
     t = ty * width + tx
-    n_part = _trade(n, pix, other, refs, channels, acc, partner, part)
     e_s = _moved_energy(s, t, acc, W, S, Q, color, channels, paper)
     for k in range(n_part):
         o = partner[k]
@@ -811,7 +824,6 @@ def _apply(s, j, n, pix, other, work, labels, width, xy, occ, box, head, nxt, gs
     box[s, 1] = max(box[s, 1], ty + 1)
     box[s, 2] = min(box[s, 2], tx)
     box[s, 3] = max(box[s, 3], tx + 1)
-    return n_part
 
 
 @_jit
@@ -888,13 +900,14 @@ def local_sweep(order, labels, width, xy, occ, box, head, nxt, gsize, gw, gh, co
 #: evaluation keeps; a site with more is evaluated again when its turn comes.
 _KEEP_CHANGES = 384
 _KEEP_READS = 96
+_KEEP_PARTNERS = 16
 
 
 @_jit
 def evaluate_sites(sites, visit, start, stop, labels, width, xy, occ, box, head, nxt, gsize, gw, gh,
                    color, wt, wc, q, W, S, Q, colors, cell_e, paper, tie, best, gain, n_chg,
                    chg_pix, chg_other, n_pos, pos_out, n_sums, sums_out, win_out,
-                   regrown):  # fmt: skip
+                   n_keep, keep_acc, keep_partner, keep_part, regrown):  # fmt: skip
     """Evaluate ``sites[visit[start:stop]]`` against the current state, changing nothing in
     it (``visit``: a permutation, say by position, so that neighbouring windows follow
     each other in memory).
@@ -904,8 +917,10 @@ def evaluate_sites(sites, visit, start, stop, labels, width, xy, occ, box, head,
     the evaluation read: the sites whose positions it used (``n_pos``, ``pos_out``: those
     near it and those of its window's labels), the cells whose sums it used (``n_sums``,
     ``sums_out``: its own and every candidate pixel's other cell) and the pixels of its
-    window (``win_out``); -1: too many to keep.  Pure in its inputs, so ranges may run on
-    several threads at once.
+    window (``win_out``); -1: too many to keep.  And the sums that move trades, for the
+    moving cell (``keep_acc[i]``) and its ``n_keep[i]`` partners (``keep_partner[i]``,
+    ``keep_part[i]``; -1: not kept), so that applying it reads no pixel again.  Pure in
+    its inputs, so ranges may run on several threads at once.
     """
     height = labels.shape[0] // width
     cands, work = _work(4096)
@@ -952,6 +967,25 @@ def evaluate_sites(sites, visit, start, stop, labels, width, xy, occ, box, head,
         n_sums[i] = m
         for c in range(4):
             win_out[i, c] = win[c]
+        # The chosen move's sums, as _best_move added them.
+        n_p = work[11][0]
+        m = -1
+        if j >= 0 and n_p >= 0 and n >= 0:
+            acc8, part8, first8, plist = work[7], work[8], work[9], work[10]
+            m = 0
+            for k in range(n_p):
+                if first8[j, k] >= nc:
+                    continue  # not a partner of this move
+                if m == keep_partner.shape[1]:
+                    m = -1
+                    break
+                keep_partner[i, m] = plist[k]
+                for c in range(5):
+                    keep_part[i, m, c] = part8[j, k, c]
+                m += 1
+            for c in range(5):
+                keep_acc[i, c] = acc8[j, c]
+        n_keep[i] = m
 
 
 #: Blocks of 2^_BLOCK_SHIFT pixels square mark where pixels were relabelled.
@@ -985,7 +1019,8 @@ def _window_dirty(win, dirty, dirty_blocks, width, stamp):
 
 @_jit
 def walk_group(sites, best, gain, n_chg, chg_pix, chg_other, n_pos, pos_out, n_sums,
-               sums_out, win_out, stamp, changed, moved, dirty, dirty_blocks, labels, width,
+               sums_out, win_out, n_keep, keep_acc, keep_partner, keep_part, stamp, changed,
+               moved, dirty, dirty_blocks, labels, width,
                xy, occ, box, head, nxt, gsize, gw, gh, color, wt, wc, q, W, S, Q, colors,
                cell_e, paper, energy, tie, touched, floor):  # fmt: skip
     """Apply the moves of a group evaluated by :func:`evaluate_sites`, in order, exactly
@@ -1030,10 +1065,17 @@ def walk_group(sites, best, gain, n_chg, chg_pix, chg_other, n_pos, pos_out, n_s
             pix, other = chg_pix[i], chg_other[i]
         if j < 0 or not d < -max(1e-12 * max(energy, 1e-12), floor):
             continue
-        n_part = _apply(s, j, n, pix, other, work, labels, width, xy, occ, box, head, nxt,
-                        gsize, gw, color, refs, W, S, Q, colors, cell_e, paper,
-                        touched)  # fmt: skip
-        partner = work[3]
+        if not fresh and n_keep[i] >= 0:  # the sums as evaluated: no pixel read again
+            n_part = n_keep[i]
+            partner = keep_partner[i]
+            _commit(s, j, n, pix, other, n_part, keep_acc[i], partner, keep_part[i], labels,
+                    width, xy, occ, box, head, nxt, gsize, gw, color, W, S, Q, colors,
+                    cell_e, paper, touched)  # fmt: skip
+        else:
+            n_part = _apply(s, j, n, pix, other, work, labels, width, xy, occ, box, head,
+                            nxt, gsize, gw, color, refs, W, S, Q, colors, cell_e, paper,
+                            touched)  # fmt: skip
+            partner = work[3]
         changed[s] = stamp
         moved[s] = stamp
         for k in range(n_part):

@@ -845,13 +845,18 @@ class _GroupResults:
         self.n_sums = np.empty(nb, np.int64)
         self.sums = np.empty((nb, reads), np.int64)
         self.window = np.empty((nb, 4), np.int64)
+        self.n_keep = np.empty(nb, np.int64)
+        self.keep_acc = np.empty((nb, 5))
+        self.keep_partner = np.empty((nb, _kernels._KEEP_PARTNERS), np.int64)
+        self.keep_part = np.empty((nb, _kernels._KEEP_PARTNERS, 5))
         self.regrown = np.zeros(nb, np.int64)
 
     def arrays(self) -> tuple:
         """Everything but ``regrown``, in the kernels' order."""
         return (
             self.best, self.gain, self.n_chg, self.chg_pix, self.chg_other, self.n_pos,
-            self.pos, self.n_sums, self.sums, self.window,
+            self.pos, self.n_sums, self.sums, self.window, self.n_keep, self.keep_acc,
+            self.keep_partner, self.keep_part,
         )  # fmt: skip
 
 
