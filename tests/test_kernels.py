@@ -246,15 +246,30 @@ def test_reporter_still_sees_every_sweep():
 
 
 @needs_numba
-def test_groups_are_the_same_on_both_paths(monkeypatch):
-    xy = hex_lattice_sites((120, 150), interval=7, jitter=0.5, seed=4)
+@pytest.mark.parametrize("interval", [7, 2])
+def test_groups_are_the_same_on_both_paths(monkeypatch, interval):
+    # interval 2: cells of 3 or 4 pixels, some with more neighbours than a table row.
+    xy = hex_lattice_sites((120, 150), interval=interval, jitter=0.5, seed=4)
+    labels = brute_force_labels(xy, (120, 150)) if interval > 2 else compiled_labels(xy, (120, 150))
     active = np.random.default_rng(1).random(len(xy)) < 0.7
-    fast = opt.Grouping(xy).batches(active, np.random.default_rng(9))
+    codes = opt._touching(labels, len(xy))
+    fast = opt.Grouping(labels, len(xy)).batches(active, np.random.default_rng(9))
     monkeypatch.setattr(_kernels, "AVAILABLE", False)
-    slow = opt.Grouping(xy).batches(active, np.random.default_rng(9))
+    np.testing.assert_array_equal(opt._touching(labels, len(xy)), codes)
+    slow = opt.Grouping(labels, len(xy)).batches(active, np.random.default_rng(9))
     assert len(fast) == len(slow) > 1
     for a, b in zip(fast, slow, strict=True):
         np.testing.assert_array_equal(a, b)
+    # Every pair of cells with touching pixels, and no other.
+    u, v = codes // len(xy), codes % len(xy)
+    right = labels[:, :-1] != labels[:, 1:]
+    assert set(zip(u.tolist(), v.tolist(), strict=True)) >= {
+        tuple(sorted(p)) for p in zip(labels[:, :-1][right], labels[:, 1:][right], strict=True)
+    }
+    # Two sites of one group are never neighbours.
+    for group in fast:
+        members = set(group.tolist())
+        assert not any(a in members and b in members for a, b in zip(u, v, strict=True))
 
 
 @needs_numba
@@ -297,3 +312,17 @@ def test_cell_boxes_equal_find_objects(monkeypatch, seed):
     fast = opt._cell_boxes(labels, xy)
     monkeypatch.setattr(_kernels, "AVAILABLE", False)
     np.testing.assert_array_equal(fast, opt._cell_boxes(labels, xy))
+
+
+@needs_numba
+def test_touching_cells_past_a_table_row(monkeypatch):
+    # One cell along the top touching 40 one-pixel cells: its pairs overflow the table's
+    # rows into the extra list, and the set is the numpy code's.
+    labels = np.zeros((3, 40), np.int32)
+    labels[1] = np.arange(1, 41)
+    labels[2] = 41
+    fast = opt._touching(labels, 42)
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    slow = opt._touching(labels, 42)
+    np.testing.assert_array_equal(fast, slow)
+    assert len(fast) == 40 + 39 + 40  # the top cell's, the row's, the bottom cell's

@@ -233,7 +233,7 @@ def _one_by_one(state, sweeps, seed):
     grid = _kernels.Grid(xy, (h, w), np.sqrt(h * w / n))
     rng = np.random.default_rng(seed)
     active, energy = np.ones(n, bool), state.energy
-    grouping = opt.Grouping(xy)
+    grouping = opt.Grouping(state.labels, n)
     for _ in range(sweeps):
         order = np.concatenate(grouping.batches(active, rng))
         touched = np.zeros(n, bool)

@@ -1,11 +1,11 @@
 """The paper stays one switch away: ``color_rule=paper`` with the additions beyond the paper
 off gives the very sites stored before those additions existed (tests/data/paper_mode.json,
 first made by the engine of commit fcf1286).  Regenerated once, on purpose, for issue 15:
-the local step's groups now come from one Delaunay triangulation per step rather than one
-per sweep, which changes the order sites are visited in and nothing else (E_color 188.31
-before, 185.50 after; over eight bench photos and seeds the same total within 0.03%).
-The numpy path stored sites of its own until it followed the compiled path's order (also
-issue 15); now both give these."""
+the local step's groups now come from the graph of touching cells at the step's start
+rather than from a Delaunay triangulation every sweep, which changes the order sites are
+visited in and nothing else (E_color 188.31 before, 188.57 after; over eight bench photos
+and seeds at 512x512 the same total within 0.03%).  The numpy path stored sites of its own
+until it followed the compiled path's order (also issue 15); now both give these."""
 
 import json
 from pathlib import Path

@@ -2,7 +2,8 @@
 
 They serve five modules: :mod:`vitrail._voronoi` (``nearest_labels``),
 :mod:`vitrail._energy` (``cell_sums``, ``reference_sums``), :mod:`vitrail._optimize`
-(``local_sweep``, ``estimate_moves``, ``greedy_colouring``, ``cell_boxes``),
+(``local_sweep``, ``evaluate_sites``, ``walk_group``, ``estimate_moves``,
+``greedy_colouring``, ``cell_boxes``, ``label_neighbours``),
 :mod:`vitrail._relocate`
 (``second_nearest``, ``insertion_sums``, ``cell_candidates``, ``relocation_pairs``,
 ``pixel_errors``) and
@@ -180,6 +181,7 @@ __all__ = [
     "reference_sums",
     "cell_boxes",
     "pixel_errors",
+    "label_neighbours",
 ]
 
 
@@ -1310,6 +1312,54 @@ def cell_candidates(labels, err, race, chosen, best, best_at, centre):
                 if best_at[k, 1 + r] < 0 or v < best[k, 1 + r]:
                     best[k, 1 + r] = v
                     best_at[k, 1 + r] = p
+
+
+@_jit
+def label_neighbours(labels, width, table, count, extra):
+    """The pairs of cells that touch (a pixel beside or below one of the other), as rows
+    of ``table`` (N, K: ``count[i]`` neighbours of cell i, both ways) and, past K, as
+    pairs in ``extra`` (E, 2).  Returns the number of extra pairs, or -1 if ``extra`` is
+    full.  The local step's groups (:class:`vitrail._optimize.Grouping`)."""
+    height = labels.shape[0] // width
+    k_max = table.shape[1]
+    n_extra = 0
+    last_a = -1
+    last_b = -1
+    for y in range(height):
+        row = y * width
+        for x in range(width):
+            a = labels[row + x]
+            for side in range(2):
+                if side == 0:
+                    if x + 1 >= width:
+                        continue
+                    b = labels[row + x + 1]
+                else:
+                    if y + 1 >= height:
+                        continue
+                    b = labels[row + width + x]
+                if a == b or (a == last_a and b == last_b):
+                    continue
+                last_a = a
+                last_b = b
+                for u, v in ((a, b), (b, a)):
+                    m = count[u]
+                    k = 0
+                    while k < m and k < k_max and table[u, k] != v:
+                        k += 1
+                    if k < m and k < k_max:
+                        continue  # known
+                    if m < k_max:
+                        table[u, m] = v
+                        count[u] = m + 1
+                        continue
+                    # Row full: the pair goes to extra (duplicates there are removed later).
+                    if n_extra == extra.shape[0]:
+                        return -1
+                    extra[n_extra, 0] = u
+                    extra[n_extra, 1] = v
+                    n_extra += 1
+    return n_extra
 
 
 # --- relocation and labels, parallel -----------------------------------------------------

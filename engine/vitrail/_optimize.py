@@ -36,7 +36,7 @@ from ._energy import CellStats, Reference, cell_energy, mean_colors
 from ._lattice import cells_for_interval, density_map, hex_lattice_sites
 from ._pattern import Pattern
 from ._progress import Reporter
-from ._voronoi import KEY_SHIFT, _boundary, site_neighbours, tie_key
+from ._voronoi import KEY_SHIFT, _boundary, tie_key
 
 __all__ = ["generate", "generate_from", "refine", "State", "global_step", "local_step"]
 
@@ -250,21 +250,21 @@ def global_step(
 
 
 class Grouping:
-    """The groups of a local step: sites not within two Delaunay edges of each other.
+    """The groups of a local step: sites not within two edges of each other in the graph
+    of touching cells (the discrete Voronoi diagram's Delaunay graph).
 
-    The Delaunay graph is that of the sites when the step starts, kept for all its sweeps:
-    sites move a pixel at a time, and the groups only need to make conflicts rare (every
-    path checks each evaluation against the moves before it), so one triangulation serves
-    the whole step.
+    The graph is that of the labels when the step starts, kept for all its sweeps: sites
+    move a pixel at a time, and the groups only need to make conflicts rare (every path
+    checks each evaluation against the moves before it), so one graph serves the step.
     """
 
-    def __init__(self, xy: np.ndarray) -> None:
+    def __init__(self, labels: np.ndarray, n: int) -> None:
         from scipy import sparse  # on first use: a still's import stays light
 
-        n = len(xy)
-        indptr, indices = site_neighbours(xy)
-        a = sparse.csr_matrix((np.ones(len(indices), np.int8), indices, indptr), shape=(n, n))
-        a = ((a + a.T) > 0).astype(np.int8)
+        codes = _touching(labels, n)
+        u, v = codes // n, codes % n
+        ones = np.ones(2 * len(codes), np.int8)
+        a = sparse.csr_matrix((ones, (np.r_[u, v], np.r_[v, u])), shape=(n, n))
         self.square = ((a @ a + a) > 0).tocsr()
 
     def batches(self, active: np.ndarray, rng: np.random.Generator) -> list[np.ndarray]:
@@ -299,6 +299,26 @@ class Grouping:
             members = idx[members[np.argsort(rank[members])]]
             groups.append(members)
         return groups
+
+
+def _touching(labels: np.ndarray, n: int) -> np.ndarray:
+    """Sorted codes ``a * n + b`` (a < b) of the pairs of cells that touch: a pixel of one
+    beside or below a pixel of the other."""
+    if _kernels.AVAILABLE:
+        h, w = labels.shape
+        table = np.empty((n, 16), np.int64)
+        count = np.zeros(n, np.int64)
+        extra = np.empty((4 * n + 64, 2), np.int64)
+        m = _kernels.label_neighbours(labels.reshape(-1), w, table, count, extra)
+        if m >= 0:
+            rows = np.repeat(np.arange(n), np.minimum(count, 16))
+            cols = table[np.arange(16)[None, :] < count[:, None]]
+            u, v = np.r_[rows, extra[:m, 0]], np.r_[cols, extra[:m, 1]]
+            return np.unique(np.minimum(u, v) * n + np.maximum(u, v))
+    u = np.r_[labels[:, :-1].ravel(), labels[:-1, :].ravel()].astype(np.int64)
+    v = np.r_[labels[:, 1:].ravel(), labels[1:, :].ravel()].astype(np.int64)
+    d = u != v
+    return np.unique(np.minimum(u[d], v[d]) * n + np.maximum(u[d], v[d]))
 
 
 @dataclass
@@ -780,7 +800,7 @@ def _local_compiled(
     tie = tie_tolerance(ref, n)
     active = np.ones(n, bool) if active is None else active.copy()
     rng = np.random.default_rng(seed)
-    grouping = Grouping(xy)
+    grouping = Grouping(state.labels, n)
     changed = np.zeros(n, np.int64)  # the group (stamp) that last changed a cell ...
     moved = np.zeros(n, np.int64)  # ... or moved a site, or relabelled a pixel
     dirty, dirty_blocks = _kernels.dirty_maps(h, w)
@@ -873,7 +893,7 @@ def _local_numpy(
     step = _LocalStep(state)
     active = np.ones(step.n, bool) if active is None else active.copy()
     rng = np.random.default_rng(seed)
-    grouping = Grouping(state.xy)
+    grouping = Grouping(state.labels, step.n)
     done = 0
     for sweep in range(sweeps):
         report("local step", sweep / max(sweeps, 1))

@@ -121,7 +121,7 @@ def local_step(
         groups.occupied.write(occupied.tobytes())
         active = np.ones(n, bool)
         rng = np.random.default_rng(seed)
-        grouping = _optimize.Grouping(xy)
+        grouping = _optimize.Grouping(state.labels, n)
         tie = _optimize.tie_tolerance(ref, n)
         for sweep in range(sweeps):
             report("local step", sweep / max(sweeps, 1))
