@@ -53,6 +53,7 @@ test-fast: venv gl-deps
 bench: venv bench-speed
 	$(BIN)/pip install -q scikit-image
 	$(PYTHON) bench/bench_engine.py
+	$(PYTHON) bench/bench_threads.py
 	$(PYTHON) bench/bench_fidelity.py
 	$(PYTHON) bench/bench_effects.py
 	$(PYTHON) bench/bench_gpu.py --quick
