@@ -219,7 +219,11 @@ _TASK_SITES = 32
 
 def in_parallel(task, count: int) -> None:
     """Run ``task(start, stop)`` over ``range(count)`` in pieces, on :func:`threads` threads
-    (the compiled loops release the GIL); each piece must write only its own part."""
+    (the compiled loops release the GIL); each piece must write only its own part.
+
+    The calling thread works too: it and ``threads() - 1`` pool threads take the pieces
+    one after the other from a shared counter, so a slow piece does not hold the others.
+    """
     n = threads()
     if n == 1 or count < 2 * _TASK_SITES:
         task(0, count)
@@ -228,11 +232,26 @@ def in_parallel(task, count: int) -> None:
     if _POOL is None:
         from concurrent.futures import ThreadPoolExecutor
 
-        _POOL = ThreadPoolExecutor(n, thread_name_prefix="vitrail")
+        _POOL = ThreadPoolExecutor(n - 1, thread_name_prefix="vitrail")
     pieces = min(4 * n, max(count // _TASK_SITES, 1))
     bounds = [count * k // pieces for k in range(pieces + 1)]
-    for future in [_POOL.submit(task, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]:
-        future.result()
+    taken = iter(range(pieces))
+    lock = threading.Lock()
+
+    def work() -> None:
+        while True:
+            with lock:
+                k = next(taken, None)
+            if k is None:
+                return
+            task(bounds[k], bounds[k + 1])
+
+    helpers = [_POOL.submit(work) for _ in range(n - 1)]
+    try:
+        work()
+    finally:  # never return while a helper still writes
+        for future in helpers:
+            future.result()
 
 
 # The 8 moves, as in vitrail._optimize.MOVES (counter-clockwise from +x).
@@ -350,6 +369,28 @@ def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, ne
     c_pix, c_inner, c_other, c_d2o = cands
     sx = xy[s, 0]
     sy = xy[s, 1]
+    # The farthest pixel of s (within its box, which holds the cell), then every site
+    # that may take a pixel of s, nearest first: a pixel p of s can only go to u if
+    # |s - u| < 2 |p - s| + sqrt 2.
+    r2 = 0
+    for y in range(box[s, 0], box[s, 1]):
+        row = y * width
+        for x in range(box[s, 2], box[s, 3]):
+            if labels[row + x] == s:
+                d2 = (x - sx) * (x - sx) + (y - sy) * (y - sy)
+                if d2 > r2:
+                    r2 = d2
+    reach = 2.0 * math.sqrt(r2) + _REACH + 0.01
+    n_near = _grid_query(head, nxt, gsize, gw, gh, xy, sx, sy, reach + 1.5, s, near)
+    if n_near < 0:
+        return 0, -1, 0, 0
+    near_d2 = np.empty(n_near, np.int64)
+    for m in range(n_near):
+        u = near[m]
+        near_d2[m] = (xy[u, 0] - sx) ** 2 + (xy[u, 1] - sy) ** 2
+    by_distance = np.argsort(near_d2)
+    near[:n_near] = near[:n_near][by_distance]
+    near_d2 = near_d2[by_distance]
     margin = _MARGIN
     regrown = 0
     while True:
@@ -360,27 +401,6 @@ def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, ne
         area = (y1 - y0) * (x1 - x0)
         if area > c_pix.shape[0]:
             return -area, 0, 0, regrown
-        # The farthest pixel of s, then every site that may take a pixel of s.
-        r2 = 0
-        for y in range(y0, y1):
-            row = y * width
-            for x in range(x0, x1):
-                if labels[row + x] == s:
-                    d2 = (x - sx) * (x - sx) + (y - sy) * (y - sy)
-                    if d2 > r2:
-                        r2 = d2
-        reach = 2.0 * math.sqrt(r2) + _REACH + 0.01
-        n_near = _grid_query(head, nxt, gsize, gw, gh, xy, sx, sy, reach + 1.5, s, near)
-        if n_near < 0:
-            return 0, -1, 0, regrown
-        # Nearest first: a pixel p of s can only go to u if |s - u| < 2 |p - s| + sqrt 2.
-        near_d2 = np.empty(n_near, np.int64)
-        for m in range(n_near):
-            u = near[m]
-            near_d2[m] = (xy[u, 0] - sx) ** 2 + (xy[u, 1] - sy) ** 2
-        by_distance = np.argsort(near_d2)
-        near[:n_near] = near[:n_near][by_distance]
-        near_d2 = near_d2[by_distance]
         # No pixel of s within (D - sqrt 2) / 2 of it can leave, D being the distance to
         # the nearest other site: |p - u| >= D - |p - s| >= |p - s| + sqrt 2.  That disk
         # (all of it s's) is skipped, row by row.
