@@ -336,29 +336,44 @@ def _cell_pixels(labels, i: int, box) -> tuple[np.ndarray, np.ndarray]:
     return ys + y0, xs + x0
 
 
-def plan_round(state, rng: np.random.Generator) -> Plan:
-    """The pairs (deletion, insertion) of one relocation round (see the module docstring)."""
-    from ._optimize import _cell_boxes
-
+def _ranking(state, points: np.ndarray):
+    """The ranking pass of :func:`plan_round`: the insertions at ``points`` valued within a
+    typical cell's reach (a few wide cells reach further; the pairs are valued exactly,
+    within the largest reach, at the end), losing every tie (the pair's own index is used
+    then too).  Returns them and that largest squared reach."""
     xy = state.xy
     n = len(xy)
     h, w = state.ref.shape
-    if n < 3:
-        return Plan(np.zeros(0, np.int64), np.zeros((0, 2), np.int64), 0.0, np.zeros(n, bool))
-    table = _neighbour_table(xy)
-    deletions = deletion_costs(state, table)
-    points, cells = _candidates(state, rng)
     labels = state.labels.reshape(-1)
     pix = np.arange(h * w)
     dx = pix % w - xy[labels, 0]
     dy = pix // w - xy[labels, 1]
     reach = dx * dx + dy * dy
     radius2 = int(reach.max())  # no pixel is farther from its site: an exact bound
-    # Ranking pass: insertions valued within a typical cell's reach (a few wide cells
-    # reach further; the pairs are valued exactly, within radius2, at the end), losing
-    # every tie (the pair's own index is used then too).
     typical = int(np.percentile(_cell_reach(labels, reach, n), 95))
     found = insertion_changes(state, points, np.full(len(points), n, np.int64), typical)
+    return found, radius2
+
+
+def plan_round(state, rng: np.random.Generator) -> Plan:
+    """The pairs (deletion, insertion) of one relocation round (see the module docstring)."""
+    from ._optimize import _cell_boxes
+
+    xy = state.xy
+    n = len(xy)
+    if n < 3:
+        return Plan(np.zeros(0, np.int64), np.zeros((0, 2), np.int64), 0.0, np.zeros(n, bool))
+    # The triangulation (qhull releases the GIL) runs beside the candidates and the
+    # ranking pass, which do not need it.
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(1, thread_name_prefix="vitrail-delaunay") as pool:
+        neighbours = pool.submit(_neighbour_table, xy.copy())
+        points, cells = _candidates(state, rng)
+        ranked = _ranking(state, points)
+        table = neighbours.result()
+    deletions = deletion_costs(state, table)
+    found, radius2 = ranked
     # The best candidate of each cell, best first.
     order = np.lexsort((found.gain, cells))
     best_of_cell = order[np.r_[True, cells[order][1:] != cells[order][:-1]]]
