@@ -289,3 +289,24 @@ def test_numpy_and_compiled_steadied_key_frames_agree(monkeypatch, engine_path):
             opt.generate_from(color, None, xy, params, BACKEND, Reporter(None), steadiness=0.05)
         )
     np.testing.assert_array_equal(runs[0].xy, runs[1].xy)
+
+
+def test_two_host_threads_optimising_at_once_get_their_own_results(engine_path):
+    # A host may optimise in two threads at once (GIMP's preview beside a run): each gets
+    # what it gets alone, the compiled loops' threads and locks shared between them.
+    import threading
+
+    images = [np.random.default_rng(k).random((120, 160, 3)).astype(np.float32) for k in (1, 2)]
+    alone = [vitrail.optimize(img, cell_size=5, seed=3).xy for img in images]
+    together: list = [None, None]
+
+    def run(k):
+        together[k] = vitrail.optimize(images[k], cell_size=5, seed=3).xy
+
+    workers = [threading.Thread(target=run, args=(k,)) for k in (0, 1)]
+    for t in workers:
+        t.start()
+    for t in workers:
+        t.join()
+    for a, b in zip(alone, together, strict=True):
+        np.testing.assert_array_equal(a, b)

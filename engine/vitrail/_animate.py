@@ -361,10 +361,15 @@ def _render_task(
     return render_frame(sites, params, layout)
 
 
-def _start_worker(log_level: int = logging.WARNING) -> None:
-    """Set up a worker process: it ignores Ctrl-C, ends when its parent dies and logs as
+def _start_worker(log_level: int = logging.WARNING, threads: int = 0) -> None:
+    """Set up a worker process: it ignores Ctrl-C, ends when its parent dies, logs as
     the parent's ``vitrail`` logger does (``vitrail animate -v`` says what each worker
-    chose, the backend for one)."""
+    chose, the backend for one) and runs its compiled loops on ``threads`` threads (0:
+    the default), so that the workers together do not ask for more than the cores."""
+    if threads > 0:
+        from . import _kernels
+
+        _kernels.set_threads(threads)
     if log_level < logging.WARNING:
         logger = logging.getLogger("vitrail")
         handler = logging.StreamHandler()
@@ -431,8 +436,11 @@ class _Pool:
         methods = multiprocessing.get_all_start_methods()
         context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
         level = logging.getLogger("vitrail").getEffectiveLevel()
+        from . import _kernels
+
+        threads = max(_kernels.threads() // max(workers, 1), 1)
         self.executor = ProcessPoolExecutor(
-            workers, mp_context=context, initializer=_start_worker, initargs=(level,)
+            workers, mp_context=context, initializer=_start_worker, initargs=(level, threads)
         )
 
     def submit(self, fn, *args) -> Future:

@@ -205,14 +205,16 @@ def set_threads(count: int | None) -> None:
     if count is not None and count < 1:
         raise ValueError(f"threads: {count} is not a positive whole number")
     _THREADS = count
-    if _POOL is not None:
-        _POOL.shutdown()
-        _POOL = None
+    with _POOL_LOCK:
+        if _POOL is not None:
+            _POOL.shutdown()
+            _POOL = None
 
 
 _THREADS: int | None = None
 _POOL = None
 _PARALLEL = threading.Lock()
+_POOL_LOCK = threading.Lock()
 #: Sites evaluated per task: fewer, and handing tasks to threads costs more than it saves.
 _TASK_SITES = 32
 
@@ -229,10 +231,12 @@ def in_parallel(task, count: int) -> None:
         task(0, count)
         return
     global _POOL
-    if _POOL is None:
-        from concurrent.futures import ThreadPoolExecutor
+    with _POOL_LOCK:  # two host threads may start the first parallel step at once
+        if _POOL is None:
+            from concurrent.futures import ThreadPoolExecutor
 
-        _POOL = ThreadPoolExecutor(n - 1, thread_name_prefix="vitrail")
+            _POOL = ThreadPoolExecutor(n - 1, thread_name_prefix="vitrail")
+        pool = _POOL
     pieces = min(4 * n, max(count // _TASK_SITES, 1))
     bounds = [count * k // pieces for k in range(pieces + 1)]
     taken = iter(range(pieces))
@@ -246,7 +250,7 @@ def in_parallel(task, count: int) -> None:
                 return
             task(bounds[k], bounds[k + 1])
 
-    helpers = [_POOL.submit(work) for _ in range(n - 1)]
+    helpers = [pool.submit(work) for _ in range(n - 1)]
     try:
         work()
     finally:  # never return while a helper still writes
