@@ -56,6 +56,15 @@ def test_version_prints_the_package_version():
     assert run.stdout.decode() == f"vitrail {vitrail.__version__}\n"
 
 
+def _prints_no_modules(code: str) -> None:
+    """Run ``code`` in a fresh Python; it must end by printing an empty list of modules."""
+    run = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=60
+    )
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.endswith("[]\n"), run.stdout
+
+
 def test_version_loads_neither_numpy_nor_numba():
     code = (
         "import sys\n"
@@ -66,11 +75,7 @@ def test_version_loads_neither_numpy_nor_numba():
         "    assert e.code == 0, e.code\n"
         "print(sorted(m for m in ('numpy', 'numba', 'scipy', 'PIL') if m in sys.modules))\n"
     )
-    run = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=60
-    )
-    assert run.returncode == 0, run.stderr
-    assert run.stdout.endswith("[]\n"), run.stdout
+    _prints_no_modules(code)
 
 
 def test_a_still_image_imports_neither_numba_nor_animation_gl_or_video():
@@ -90,11 +95,7 @@ def test_a_still_image_imports_neither_numba_nor_animation_gl_or_video():
         "print(sorted(m for m in sys.modules if m.split('.')[0] in ('numba', 'llvmlite', 'av')\n"
         "             or m in late + never or m.startswith('vitrail.gl.')))\n"
     )
-    run = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=60
-    )
-    assert run.returncode == 0, run.stderr
-    assert run.stdout.endswith("[]\n"), run.stdout
+    _prints_no_modules(code)
 
 
 # --- -v ----------------------------------------------------------------------------------

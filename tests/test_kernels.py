@@ -172,6 +172,13 @@ def test_switching_numba_off_runs_the_numpy_code(tmp_path):
     assert out.stdout.strip() == "ok"
 
 
+def _python(code: str) -> subprocess.CompletedProcess:
+    """Run ``code`` in a fresh Python, which must succeed."""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    return out
+
+
 @needs_numba
 def test_numba_loads_on_the_first_call_and_compiles_every_kernel():
     # Importing the kernels does not import numba; the first call of any kernel turns
@@ -193,8 +200,7 @@ def test_numba_loads_on_the_first_call_and_compiles_every_kernel():
         "assert grid.head.max() >= 0 and _kernels.local_sweep.py_func.__name__ == 'local_sweep'\n"
         "print(len(_kernels._KERNELS))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr
+    out = _python(code)
     assert int(out.stdout) >= len(_kernels.__all__) - 2  # every public kernel, and helpers
 
 
@@ -214,8 +220,7 @@ def test_a_numba_that_fails_to_import_falls_back_to_numpy():
         "assert p.history['local'] <= p.history['global'] <= p.history['initial']\n"
         "print('ok')\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr
+    out = _python(code)
     assert out.stdout.strip() == "ok"
     assert "numba does not load" in out.stderr
 

@@ -883,6 +883,13 @@ def _evaluate(s, cands, work, near, reads, win, labels, width, height, xy, occ, 
 
 
 @_jit
+def _scratch():
+    """Fresh scratch arrays for :func:`_evaluate` (which grows them as needed)."""
+    cands, work = _work(4096)
+    return cands, work, np.empty(256, np.int64), np.empty(0, np.int64), np.empty(4, np.int64)
+
+
+@_jit
 def local_sweep(order, labels, width, xy, occ, box, head, nxt, gsize, gw, gh, color, wt,
                 wc, q, W, S, Q, colors, cell_e, paper, energy, tie, touched, floor):  # fmt: skip
     """One sweep of the local step over the sites in ``order``, each moved before the next.
@@ -897,10 +904,7 @@ def local_sweep(order, labels, width, xy, occ, box, head, nxt, gsize, gw, gh, co
     Returns (energy, moves, evaluations, window regrowths).
     """
     height = labels.shape[0] // width
-    cands, work = _work(4096)
-    near = np.empty(256, np.int64)
-    no_reads = np.empty(0, np.int64)
-    win = np.empty(4, np.int64)
+    cands, work, near, no_reads, win = _scratch()
     refs = (wt, wc, q)
     moves = 0
     evaluations = 0
@@ -1057,10 +1061,7 @@ def walk_group(sites, best, gain, n_chg, chg_pix, chg_other, n_pos, pos_out, n_s
     :func:`_window_dirty`).  Returns (energy, moves, re-evaluations, regrowths of those).
     """
     height = labels.shape[0] // width
-    cands, work = _work(4096)
-    near = np.empty(256, np.int64)
-    no_reads = np.empty(0, np.int64)
-    win = np.empty(4, np.int64)
+    cands, work, near, no_reads, win = _scratch()
     refs = (wt, wc, q)
     moves = 0
     again = 0
