@@ -442,6 +442,7 @@ class EngineProcess:
         self.process: subprocess.Popen | None = None
         self.ready: dict[str, Any] = {}
         self._stderr_tail: list[str] = []
+        self._stderr_thread: threading.Thread | None = None
 
     # -- life cycle --
     def start(self) -> dict[str, Any]:
@@ -466,7 +467,8 @@ class EngineProcess:
                 "EngineStopped", f"cannot start the engine's Python {self.python}: {e.strerror}"
             ) from None
         # The engine's stderr is passed on line by line, and its end kept for messages.
-        threading.Thread(target=self._pass_stderr, daemon=True).start()
+        self._stderr_thread = threading.Thread(target=self._pass_stderr, daemon=True)
+        self._stderr_thread.start()
         header, _ = self._next_frame()
         if header.get("event") != "ready" or header.get("contract") != CONTRACT:
             self.kill()
@@ -520,6 +522,9 @@ class EngineProcess:
             code = self.process.wait(timeout=5)
         except subprocess.TimeoutExpired:
             code = None
+        if code is not None and self._stderr_thread is not None:
+            # Its last words may still be in the pipe: read to the end before quoting them.
+            self._stderr_thread.join(timeout=2)
         why = "was killed" if code is not None and code < 0 else f"exited with status {code}"
         if code in (-9, 137) and sys.platform != "win32":
             why = "was killed (perhaps it ran out of memory)"
