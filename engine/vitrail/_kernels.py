@@ -24,8 +24,13 @@ they serve, on purpose:
 
 The local step (section 4.3) is the paper's method taken literally: one site at a time,
 the exact change of E_color of each of its 8 moves, the best one applied before the next
-site is looked at.  In numpy that is one call per group of independent sites (see
-:mod:`vitrail._optimize`); compiled, a whole sweep is one call and no grouping is needed.
+site is looked at, in the canonical order of :mod:`vitrail._optimize` (``local_sweep``
+runs it as written).  ``evaluate_sites`` evaluates a group's sites at once, on all
+threads (:func:`in_parallel`), recording what each evaluation read; ``walk_group`` then
+applies them in order, evaluating a site again where an earlier move changed what it
+read, so the result is ``local_sweep``'s whatever the number of threads.  No pixel of
+``s`` within (D - sqrt 2) / 2 of it (D: the distance to its nearest other site) can leave
+under any move, so that disk is not scanned.
 
 Which pixels a move can change, per site ``s`` moving by one pixel to ``t``:
 
