@@ -422,6 +422,7 @@ class _LocalStep:
         if len(sites) == 0:
             return
         g = len(sites)
+        self.evaluations += g  # as the compiled path counts: re-evaluations are conflicts
         big = np.iinfo(np.int64).max
         chunks = self._evaluate_group(sites, boxes)
         gain = np.empty(g)
@@ -523,7 +524,6 @@ class _LocalStep:
         xy32 = xy.astype(np.int32)
         nb = len(sites)
         big = np.iinfo(np.int64).max
-        self.evaluations += nb
         # One window per site: its cell's bounding box plus a margin, padded to a common size.
         y0 = np.maximum(boxes[sites, 0] - MARGIN, 0)
         x0 = np.maximum(boxes[sites, 2] - MARGIN, 0)
