@@ -367,15 +367,15 @@ def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, ne
           win):  # fmt: skip
     """Candidate pixels of site ``s`` (see the module docstring), into ``cands``.
 
-    ``cands`` is (pixel, inside s, other cell, its squared distance) and ``near`` gets the
-    sites within reach and 1.5 px more (a site farther away cannot come within reach in
-    one move).  With ``reads`` (a (cells,) array; length 0 for none) it also gets every
-    label of the window, whose sites' positions the evaluation reads too, and ``win``
-    the window (y0, y1, x0, x1).  Returns (candidates, sites near, labels, window
-    regrowths); a negative count means its array was too small (candidates: minus the
-    pixels needed; the others: -1), and nothing else is valid.
+    ``cands`` is (pixel, inside s, other cell, its squared distance, x, y) and ``near``
+    gets the sites within reach and 1.5 px more (a site farther away cannot come within
+    reach in one move), nearest first.  With ``reads`` (a (cells,) array; length 0 for
+    none) it also gets every label of the window, whose sites' positions the evaluation
+    reads too, and ``win`` the window (y0, y1, x0, x1).  Returns (candidates, sites near,
+    labels, window regrowths); a negative count means its array was too small
+    (candidates: minus the pixels needed; the others: -1), and nothing else is valid.
     """
-    c_pix, c_inner, c_other, c_d2o = cands
+    c_pix, c_inner, c_other, c_d2o, c_x, c_y = cands
     sx = xy[s, 0]
     sy = xy[s, 1]
     # The farthest pixel of s (within its box, which holds the cell), then every site
@@ -393,13 +393,19 @@ def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, ne
     n_near = _grid_query(head, nxt, gsize, gw, gh, xy, sx, sy, reach + 1.5, s, near)
     if n_near < 0:
         return 0, -1, 0, 0
+    # Nearest first, by insertion (a few dozen sites; the order of equal distances does
+    # not matter: ties between sites are decided by index below).
     near_d2 = np.empty(n_near, np.int64)
     for m in range(n_near):
         u = near[m]
-        near_d2[m] = (xy[u, 0] - sx) ** 2 + (xy[u, 1] - sy) ** 2
-    by_distance = np.argsort(near_d2)
-    near[:n_near] = near[:n_near][by_distance]
-    near_d2 = near_d2[by_distance]
+        d2 = (xy[u, 0] - sx) ** 2 + (xy[u, 1] - sy) ** 2
+        k = m
+        while k > 0 and near_d2[k - 1] > d2:
+            near_d2[k] = near_d2[k - 1]
+            near[k] = near[k - 1]
+            k -= 1
+        near_d2[k] = d2
+        near[k] = u
     margin = _MARGIN
     regrown = 0
     while True:
@@ -474,6 +480,8 @@ def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, ne
                     c_other[n_cand] = own
                     c_d2o[n_cand] = do2
                 c_pix[n_cand] = p
+                c_x[n_cand] = x
+                c_y[n_cand] = y
                 n_cand += 1
                 if on_y_edge or (x == x0 and x0 > 0) or (x == x1 - 1 and x1 < width):
                     edge = True
@@ -497,18 +505,15 @@ def _note(reads, n, cell):
 
 
 @_jit
-def _changes(s, t_x, t_y, n_cand, cands, width, pix, other):
+def _changes(s, t_x, t_y, n_cand, cands, pix, other):
     """The candidate pixels that change owner when ``s`` moves to (t_x, t_y), in candidate
     order, into ``pix`` with their other cell in ``other`` (as ``-1 - o`` for a pixel that
     leaves s for o).  Returns their number, or -1 if ``pix`` is too small."""
-    c_pix, c_inner, c_other, c_d2o = cands
+    c_pix, c_inner, c_other, c_d2o, c_x, c_y = cands
     n = 0
     for c in range(n_cand):
-        p = c_pix[c]
-        py = p // width
-        px = p - py * width
-        ex = px - t_x
-        ey = py - t_y
+        ex = c_x[c] - t_x
+        ey = c_y[c] - t_y
         d2t = ex * ex + ey * ey
         o = c_other[c]
         d2o = c_d2o[c]
@@ -517,7 +522,7 @@ def _changes(s, t_x, t_y, n_cand, cands, width, pix, other):
             continue  # stays where it is
         if n == pix.shape[0]:
             return -1
-        pix[n] = p
+        pix[n] = c_pix[c]
         other[n] = -1 - o if c_inner[c] else o
         n += 1
     return n
@@ -618,7 +623,7 @@ def _best_move_by_move(s, n_cand, cands, work, width, height, occ, xy, refs, col
         dE[j] = np.inf
         if tx < 0 or tx >= width or ty < 0 or ty >= height or occ[ty * width + tx] >= 0:
             continue
-        n = _changes(s, tx, ty, n_cand, cands, width, pix, other)
+        n = _changes(s, tx, ty, n_cand, cands, pix, other)
         n_part = _trade(n, pix, other, refs, channels, acc, partner, part)
         d = _moved_energy(s, ty * width + tx, acc, W, S, Q, color, channels, paper)
         d -= cell_e[s]
@@ -643,7 +648,7 @@ def _best_move(s, n_cand, cands, work, width, height, occ, xy, refs, color, W, S
     dE = work[5]
     slot, acc8, part8, first8, plist = work[6], work[7], work[8], work[9], work[10]
     work[11][0] = -1  # no sums to keep, unless the one pass below runs
-    c_pix, c_inner, c_other, c_d2o = cands
+    c_pix, c_inner, c_other, c_d2o, c_x, c_y = cands
     wt, wc, q = refs
     channels = color.shape[1]
     sx = xy[s, 0]
@@ -683,14 +688,12 @@ def _best_move(s, n_cand, cands, work, width, height, occ, xy, refs, color, W, S
     three = channels == 3
     for c in range(n_cand):
         p = c_pix[c]
-        py = p // width
-        px = p - py * width
         o = c_other[c]
         d2o = c_d2o[c]
         inner = c_inner[c]
         k = slot[c]
-        bx = px - sx
-        by = py - sy
+        bx = c_x[c] - sx
+        by = c_y[c] - sy
         # The values are loaded once, and with the sign folded in, as sign * v.
         sign = -1.0 if inner else 1.0
         pw = sign * wt[p]
@@ -767,6 +770,8 @@ def _work(cap):
     cands = (
         np.empty(cap, np.int64),
         np.empty(cap, np.bool_),
+        np.empty(cap, np.int64),
+        np.empty(cap, np.int64),
         np.empty(cap, np.int64),
         np.empty(cap, np.int64),
     )
@@ -882,8 +887,8 @@ def _evaluate(s, cands, work, near, reads, win, labels, width, height, xy, occ, 
                       colors, cell_e, paper, tie)  # fmt: skip
     n = -1
     if j >= 0:
-        n = _changes(s, xy[s, 0] + _DX[j], xy[s, 1] + _DY[j], n_cand, cands, width,
-                     work[0], work[1])  # fmt: skip
+        n = _changes(s, xy[s, 0] + _DX[j], xy[s, 1] + _DY[j], n_cand, cands, work[0],
+                     work[1])  # fmt: skip
     return j, d, n, n_cand, n_near, n_read, regrown, cands, work, near
 
 
@@ -951,7 +956,7 @@ def evaluate_sites(sites, visit, start, stop, labels, width, xy, occ, box, head,
     changed pixels (``n_chg[i]`` of ``chg_pix[i], chg_other[i]``; -1: too many), and what
     the evaluation read: the sites whose positions it used (``n_pos``, ``pos_out``: those
     near it and those of its window's labels), the cells whose sums it used (``n_sums``,
-    ``sums_out``: its own and every candidate pixel's other cell) and the pixels of its
+    ``sums_out``: its own and those a move trades pixels with) and the pixels of its
     window (``win_out``); -1: too many to keep.  And the sums that move trades, for the
     moving cell (``keep_acc[i]``) and its ``n_keep[i]`` partners (``keep_partner[i]``,
     ``keep_part[i]``; -1: not kept), so that applying it reads no pixel again.  Pure in
@@ -989,21 +994,32 @@ def evaluate_sites(sites, visit, start, stop, labels, width, xy, occ, box, head,
                 pos_out[i, m] = reads[c]
                 m += 1
         n_pos[i] = m
-        # Sums: its own cell's and the candidates' other cells'.
+        # Sums: its own cell's and those of the cells some move trades pixels with (the
+        # others' sums are not read); the candidates' other cells where _best_move went
+        # move by move.
         m = 1
         sums_out[i, 0] = s
-        c_other = cands[2]
-        last = s
-        for c in range(nc):
-            o = c_other[c]
-            if o != last and m >= 0:
-                m = _note(sums_out[i], m, o)
-                last = o
+        n_p = work[11][0]
+        if n_p >= 0:
+            first8, plist = work[9], work[10]
+            for k in range(n_p):
+                for jj in range(8):
+                    if first8[jj, k] < nc:
+                        if m >= 0:
+                            m = _note(sums_out[i], m, plist[k])
+                        break
+        else:
+            c_other = cands[2]
+            last = s
+            for c in range(nc):
+                o = c_other[c]
+                if o != last and m >= 0:
+                    m = _note(sums_out[i], m, o)
+                    last = o
         n_sums[i] = m
         for c in range(4):
             win_out[i, c] = win[c]
         # The chosen move's sums, as _best_move added them.
-        n_p = work[11][0]
         m = -1
         if j >= 0 and n_p >= 0 and n >= 0:
             acc8, part8, first8, plist = work[7], work[8], work[9], work[10]
