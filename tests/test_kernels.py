@@ -306,6 +306,36 @@ def test_compiled_lead_gives_the_numpy_pixels(seed, channels, scale, glass):
 
 
 @needs_numba
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("shaded", [False, True])
+def test_compiled_scan_conversion_gives_the_numpy_spans(seed, shaded):
+    # Cell polygons (on integer sites, so vertices and edges fall on pixel-centre rows
+    # too), scan-converted compiled and in numpy: the same span ends and colours.
+    from vitrail._diagram import voronoi_diagram
+    from vitrail._raster import scan_convert
+
+    rng = np.random.default_rng(seed)
+    h, w, n = 40, 57, 30
+    flat = rng.choice(h * w, size=n, replace=False)
+    centres = np.stack([flat % w, flat // w], axis=1).astype(np.float64)
+    if seed % 2:
+        centres += rng.random((n, 2)) * 0.9
+    d = voronoi_diagram(centres, (h, w))
+    for scale in (1.0, 2.5):
+        vertices = d.vertices * scale
+        corner = rng.random((n, vertices.shape[1], 3)) if shaded else None
+        compiled = scan_convert(vertices, d.counts, int(h * scale), corner)
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(_kernels, "AVAILABLE", False)
+            numpy_ = scan_convert(vertices, d.counts, int(h * scale), corner)
+        for a, b in zip(compiled, numpy_, strict=True):
+            if b is None:
+                assert a is None
+            else:
+                np.testing.assert_array_equal(a, b)
+
+
+@needs_numba
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_cell_boxes_equal_find_objects(monkeypatch, seed):
     rng = np.random.default_rng(seed)

@@ -179,6 +179,7 @@ __all__ = [
     "cell_sums",
     "estimate_moves",
     "lead_blend",
+    "scan_edges",
     "second_nearest",
     "insertion_sums",
     "cell_candidates",
@@ -1254,6 +1255,47 @@ def lead_blend(start, length, pcell, prow, w_out, counts, nx, ny, cc, half, lead
             for ch in range(channels):
                 g = glass[pix, ch]
                 glass[pix, ch] = g + (lead[ch] - g) * cov
+
+
+@_jit
+def scan_edges(vertices, counts, height, offset, r0, corner, xl, xr, al, ar):
+    """The span ends of convex polygons at pixel-centre rows, edge by edge: the loop of
+    :func:`vitrail._raster.scan_convert` (see there), with its very operations, edges in
+    its order (polygon, then slot), so a slot two edges reach gets the same last value.
+    ``corner`` (N, V, C) corner colours, or (0, V, C) for none (``al``, ``ar`` unused)."""
+    shade = corner.shape[0] > 0
+    channels = corner.shape[2]
+    for i in range(counts.shape[0]):
+        m = counts[i]
+        if m < 3:
+            continue
+        for t in range(m):
+            tn = t + 1 if t + 1 < m else 0
+            x0 = vertices[i, t, 0]
+            y0 = vertices[i, t, 1]
+            x1 = vertices[i, tn, 0]
+            y1 = vertices[i, tn, 1]
+            a = min(max(math.ceil(min(y0, y1) - 0.5), 0), height)
+            b = min(max(math.ceil(max(y0, y1) - 0.5), 0), height)
+            lo = min(x0, x1)
+            hi = max(x0, x1)
+            right = y1 > y0
+            for r in range(a, b):
+                u = (r + 0.5 - y0) / (y1 - y0)
+                x = min(max(x0 + (x1 - x0) * u, lo), hi)
+                slot = offset[i] + r - r0[i]
+                if right:
+                    xr[slot] = x
+                else:
+                    xl[slot] = x
+                if shade:
+                    for ch in range(channels):
+                        c0 = corner[i, t, ch]
+                        v = c0 + (corner[i, tn, ch] - c0) * u
+                        if right:
+                            ar[slot, ch] = v
+                        else:
+                            al[slot, ch] = v
 
 
 @_jit

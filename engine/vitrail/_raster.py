@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _kernels
 from ._diagram import Diagram, edge_lines, polygon_slots
 from ._pattern import Pattern
 
@@ -93,6 +94,16 @@ def scan_convert(vertices, counts, height, corner):
     total = int(rows.sum())
     xl = np.zeros(total)
     xr = np.zeros(total)
+    if _kernels.AVAILABLE:
+        shade = corner is not None
+        al = np.zeros((total if shade else 0, corner.shape[2] if shade else 1))
+        ar = np.zeros_like(al)
+        none = np.zeros((0, vertices.shape[1], 1))
+        _kernels.scan_edges(
+            vertices, np.asarray(counts, np.int64), height, offset, r0,
+            corner if shade else none, xl, xr, al, ar,
+        )  # fmt: skip
+        return offset, r0, rows, xl, xr, (al if shade else None), (ar if shade else None)
     ci, ti = np.nonzero(valid & ~empty[:, None])
     tn = nxt[ci, ti]
     x0, y0 = vertices[ci, ti, 0], vertices[ci, ti, 1]
