@@ -336,6 +336,41 @@ def test_compiled_scan_conversion_gives_the_numpy_spans(seed, shaded):
 
 
 @needs_numba
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_compiled_clipping_gives_the_numpy_polygons(seed):
+    # The analytic diagram (cells clipped half-plane by half-plane) and one more clip of
+    # some of its cells by random lines, compiled and in numpy: the same arrays.
+    from vitrail._diagram import clip_convex, voronoi_diagram
+
+    rng = np.random.default_rng(seed)
+    h, w, n = 37, 61, 40
+    flat = rng.choice(h * w, size=n, replace=False)
+    centres = np.stack([flat % w, flat // w], axis=1).astype(np.float64)
+    if seed % 2:
+        centres += rng.random((n, 2)) * 0.9
+
+    def both(fn):
+        compiled = fn()
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(_kernels, "AVAILABLE", False)
+            numpy_ = fn()
+        return compiled, numpy_
+
+    d, other = both(lambda: voronoi_diagram(centres, (h, w)))
+    for name in ("vertices", "counts", "across", "edges", "edge_points"):
+        np.testing.assert_array_equal(getattr(d, name), getattr(other, name))
+    rows = np.sort(rng.choice(n, size=15, replace=False))
+    angle = rng.random(15) * 2 * np.pi
+    normal = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    offset = (d.sites[rows] * normal).sum(axis=1) + rng.normal(0, 2, 15)
+    label = -rng.integers(1, 5, 15)
+    a, b = both(lambda: clip_convex(d.vertices, d.across, d.counts, rows, normal, offset, label))
+    assert not np.array_equal(a[2], d.counts)  # some cells were clipped
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+@needs_numba
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_cell_boxes_equal_find_objects(monkeypatch, seed):
     rng = np.random.default_rng(seed)

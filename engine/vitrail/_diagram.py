@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _kernels
+
 __all__ = [
     "BORDER_BOTTOM",
     "BORDER_LEFT",
@@ -314,6 +316,41 @@ def clip_convex(
     lab = across[rows]
     cnt = counts[rows]
     m, cap = sub.shape[:2]
+    if _kernels.AVAILABLE:
+        full = np.zeros((m, 2 * cap, 2))
+        full_lab = np.full((m, 2 * cap), _PAD, np.int64)
+        new_cnt = np.zeros(m, np.int64)
+        _kernels.clip_polygons(
+            sub, lab, np.asarray(cnt, np.int64), np.asarray(normal, np.float64),
+            np.asarray(offset, np.float64), np.asarray(label, np.int64), _ON_LINE, full,
+            full_lab, new_cnt,
+        )  # fmt: skip
+        new_cap = max(int(new_cnt.max(initial=0)), 1)
+        out, out_lab = full[:, :new_cap].copy(), full_lab[:, :new_cap].copy()
+    else:
+        out, out_lab, new_cnt = _clip_numpy(sub, lab, cnt, normal, offset, label)
+        new_cap = out.shape[1]
+    _pad_last(out, out_lab, new_cnt)
+    width = max(new_cap, vertices.shape[1])
+    if width > vertices.shape[1]:
+        vertices = _widen(vertices, counts, width)
+        across = np.pad(across, ((0, 0), (0, width - across.shape[1])), constant_values=_PAD)
+    else:
+        vertices = vertices.copy()
+        across = across.copy()
+    vertices[rows, :new_cap] = out
+    across[rows, :new_cap] = out_lab
+    if new_cap < width:
+        vertices[rows, new_cap:] = out[:, -1:, :]
+        across[rows, new_cap:] = _PAD
+    counts = counts.copy()
+    counts[rows] = new_cnt
+    return vertices, across, counts
+
+
+def _clip_numpy(sub, lab, cnt, normal, offset, label):
+    """:func:`clip_convex`'s step in numpy: the clipped polygons, not yet padded."""
+    m, cap = sub.shape[:2]
     valid, nxt = polygon_slots(cnt, cap)
     side = sub[..., 0] * normal[:, 0:1] + sub[..., 1] * normal[:, 1:2] - offset[:, None]
     inside = side <= _ON_LINE
@@ -339,22 +376,7 @@ def clip_convex(
     out_lab = np.full((m, new_cap), _PAD, np.int64)
     out[r, pos] = points[r, c]
     out_lab[r, pos] = labels[r, c]
-    _pad_last(out, out_lab, new_cnt)
-    width = max(new_cap, vertices.shape[1])
-    if width > vertices.shape[1]:
-        vertices = _widen(vertices, counts, width)
-        across = np.pad(across, ((0, 0), (0, width - across.shape[1])), constant_values=_PAD)
-    else:
-        vertices = vertices.copy()
-        across = across.copy()
-    vertices[rows, :new_cap] = out
-    across[rows, :new_cap] = out_lab
-    if new_cap < width:
-        vertices[rows, new_cap:] = out[:, -1:, :]
-        across[rows, new_cap:] = _PAD
-    counts = counts.copy()
-    counts[rows] = new_cnt
-    return vertices, across, counts
+    return out, out_lab, new_cnt
 
 
 def _widen(vertices: np.ndarray, counts: np.ndarray, width: int) -> np.ndarray:

@@ -180,6 +180,7 @@ __all__ = [
     "estimate_moves",
     "lead_blend",
     "scan_edges",
+    "clip_polygons",
     "second_nearest",
     "insertion_sums",
     "cell_candidates",
@@ -1296,6 +1297,36 @@ def scan_edges(vertices, counts, height, offset, r0, corner, xl, xr, al, ar):
                             ar[slot, ch] = v
                         else:
                             al[slot, ch] = v
+
+
+@_jit
+def clip_polygons(sub, lab, cnt, normal, offset, label, on_line, out, out_lab, new_cnt):
+    """One Sutherland-Hodgman step per polygon: the loop of
+    :func:`vitrail._diagram.clip_convex` (see there), with its very operations, into
+    ``out``/``out_lab`` ((M, 2 V, 2) zeros / (M, 2 V) padding) and ``new_cnt``."""
+    for k in range(cnt.shape[0]):
+        c = cnt[k]
+        nx = normal[k, 0]
+        ny = normal[k, 1]
+        off = offset[k]
+        m = 0
+        for t in range(c):
+            tn = t + 1 if t + 1 < c else 0
+            side = sub[k, t, 0] * nx + sub[k, t, 1] * ny - off
+            side_n = sub[k, tn, 0] * nx + sub[k, tn, 1] * ny - off
+            inside = side <= on_line
+            if inside:
+                out[k, m, 0] = sub[k, t, 0]
+                out[k, m, 1] = sub[k, t, 1]
+                out_lab[k, m] = lab[k, t]
+                m += 1
+            if inside != (side_n <= on_line):
+                frac = side / (side - side_n)
+                for d in range(2):
+                    out[k, m, d] = sub[k, t, d] + (sub[k, tn, d] - sub[k, t, d]) * frac
+                out_lab[k, m] = label[k] if inside else lab[k, t]
+                m += 1
+        new_cnt[k] = m
 
 
 @_jit
