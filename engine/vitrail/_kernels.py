@@ -181,6 +181,7 @@ __all__ = [
     "lead_blend",
     "scan_edges",
     "clip_polygons",
+    "shade_spans",
     "second_nearest",
     "insertion_sums",
     "cell_candidates",
@@ -1327,6 +1328,24 @@ def clip_polygons(sub, lab, cnt, normal, offset, label, on_line, out, out_lab, n
                 out_lab[k, m] = label[k] if inside else lab[k, t]
                 m += 1
         new_cnt[k] = m
+
+
+@_jit
+def shade_spans(first, count, a, b, glass):
+    """Gouraud glass of consecutive spans into ``glass`` ((pixels, C) float32, the spans'
+    pixels in order): ``clip(a + b * (column + 0.5), 0, 1)`` in float32, with the very
+    operations of :func:`vitrail._render._draw_band`'s numpy code."""
+    channels = glass.shape[1]
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    p = 0
+    for k in range(first.shape[0]):
+        for i in range(count[k]):
+            x = np.float32(first[k] + i) + np.float32(0.5)
+            for ch in range(channels):
+                v = a[k, ch] + b[k, ch] * x
+                glass[p, ch] = min(max(v, zero), one)
+            p += 1
 
 
 @_jit

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _kernels
 from ._cells import Spans, Ties, cell_spans, tie_pixels
 from ._diagram import Diagram, voronoi_diagram
 from ._lead import draw_lead, glass_runs, half_widths
@@ -208,7 +209,11 @@ def _draw_band(raster: Raster, plan: _Plan, r0: int, r1: int, out, alpha_out) ->
     count = spans.count[s0:s1]
     rows = r1 - r0
     c = pattern.colors.shape[1]
-    if plan.shaded:
+    in_place = plan.shaded and _kernels.AVAILABLE
+    if in_place:
+        glass = out[r0:r1].reshape(rows * w_out, c)  # a view: drawn in place
+        _kernels.shade_spans(spans.first[s0:s1], count, spans.a[s0:s1], spans.b[s0:s1], glass)
+    elif plan.shaded:
         glass = np.repeat(spans.a[s0:s1], count, axis=0).reshape(rows, w_out, c)
         slope = np.repeat(spans.b[s0:s1], count, axis=0).reshape(rows, w_out, c)
         xs = (np.arange(w_out, dtype=np.float32) + np.float32(0.5))[None, :, None]
@@ -225,7 +230,8 @@ def _draw_band(raster: Raster, plan: _Plan, r0: int, r1: int, out, alpha_out) ->
         glass[tie_pix] = ties.color[t0:t1]
     if plan.glass_runs is not None:
         draw_lead(raster, spans, s0, s1, r0, plan.half, plan.glass_runs, plan.lead, glass)
-    out[r0:r1] = glass.reshape(rows, w_out, c)
+    if not in_place:
+        out[r0:r1] = glass.reshape(rows, w_out, c)
     if alpha_out is not None:
         alpha = np.repeat(pattern.alpha[cell], count)
         if len(tie_pix):
