@@ -295,3 +295,136 @@ def test_candidates_are_the_same_on_both_paths(monkeypatch, rule, channels, with
     slow = _relocate._candidates(state, np.random.default_rng(1))
     np.testing.assert_array_equal(fast[0], slow[0])
     np.testing.assert_array_equal(fast[1], slow[1])
+
+
+def _relocation_case(seed, alpha_zero=False, channels=3):
+    h, w = 56, 72
+    alpha = None
+    if alpha_zero:  # transparent pixels: zero error, so an infinite race value
+        alpha = np.random.default_rng(seed).random((h, w)).astype(np.float32)
+        alpha[:, :9] = 0.0
+    return _optimised_state(h, w, seed, "mean", alpha, channels)
+
+
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("seed", [0, 3])
+def test_the_compiled_reach_and_boxes_are_the_numpy_ones(monkeypatch, seed):
+    state = _relocation_case(seed)
+    state.labels[5, 5:40] = 7  # a cell in pieces, far from its site
+    fast = _relocate._reach(state)
+    py = (np.zeros(len(state.xy), np.int64), np.zeros((len(state.xy), 4), np.int64))
+    top = _kernels.cell_reach.py_func(state.labels, state.xy, *py)
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    slow = _relocate._reach(state)
+    assert fast[1] == slow[1] == top
+    for a, b, c in zip(fast[::2], slow[::2], py, strict=True):
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(a, c)
+    np.testing.assert_array_equal(fast[2], opt._cell_boxes(state.labels, state.xy))
+
+
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("seed, channels", [(3, 3), (2, 1)])
+def test_candidates_with_errorless_pixels_are_the_same_on_both_paths(monkeypatch, seed, channels):
+    state = _relocation_case(seed, alpha_zero=True, channels=channels)
+    chosen = np.argsort(-state.cell_e, kind="stable")[: int(np.ceil(len(state.xy) / 3))]
+    assert (state.ref.w[np.isin(state.labels.reshape(-1), chosen)] == 0).any()
+    fast = _relocate._candidates(state, np.random.default_rng(seed))
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    slow = _relocate._candidates(state, np.random.default_rng(seed))
+    np.testing.assert_array_equal(fast[0], slow[0])
+    np.testing.assert_array_equal(fast[1], slow[1])
+
+
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("seed", [0, 5])
+def test_the_deletion_passes_are_their_source_on_any_threads(seed):
+    state = _relocation_case(seed, alpha_zero=seed == 5)
+    ref, n = state.ref, len(state.xy)
+    table = _relocate._neighbour_table(state.xy)
+    table[3] = -1  # a cell without neighbours: slot -1, in no sum
+    boxes = _relocate._reach(state)[2]
+    k = table.shape[1]
+    results = []
+    for run, parts in ((_kernels.deletion_slots, 2), (_kernels.deletion_slots.py_func, 1)):
+        slot = np.empty(state.labels.size, np.int8)
+        d2 = np.empty(state.labels.size, np.int32)
+        run(state.labels, state.xy, table, boxes, slot, d2)
+        sums = [np.zeros((n, k), np.int64), np.zeros((n, k)), np.zeros((n, k, ref.channels))]
+        sums.append(np.zeros((n, k)))
+        flat = state.labels.reshape(-1)
+        _kernels.deletion_sums(flat, slot, ref.w, ref.wc, ref.q, parts, *sums)
+        results.append([slot, d2, *sums])
+    for a, b in zip(*results, strict=True):
+        np.testing.assert_array_equal(a, b)
+    slot, d2 = results[0][:2]
+    assert (slot[state.labels.reshape(-1) == 3] == -1).all()
+    # The slots are the numpy code's (its cells with neighbours: the tie rule's).
+    want_slot, want_d2 = _relocate._second(
+        state.labels.reshape(-1).astype(np.int64), state.xy, table, state.ref.shape[1]
+    )
+    ok = state.labels.reshape(-1) != 3
+    np.testing.assert_array_equal(slot[ok], want_slot[ok])
+    np.testing.assert_array_equal(d2[ok], want_d2[ok])
+
+
+def _ring_state():
+    """A site in the middle of a ring of 48 (every whole point at squared distance 5525):
+    inserted there, a site takes pixels from more cells than the compiled sums hold (the
+    numpy code then values it)."""
+    h = w = 151
+    r = np.arange(-75, 76)
+    x, y = np.meshgrid(r, r)
+    ring = np.stack([x[x * x + y * y == 5525], y[x * x + y * y == 5525]], axis=1) + 75
+    xy = np.vstack([ring, [[0, 0], [150, 0], [0, 150], [150, 150]]]).astype(np.int64)
+    color = _image(h, w, 6)
+    ref = Reference.from_image(color, None)
+    return opt.State(ref, xy, BACKEND.labels(xy, (h, w)), "mean")
+
+
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("case", ["optimised", "ring"])
+def test_insertion_changes_are_the_same_on_both_paths(monkeypatch, case):
+    state = _relocation_case(4) if case == "optimised" else _ring_state()
+    n = len(state.xy)
+    points, _ = _relocate._candidates(state, np.random.default_rng(2))
+    if case == "ring":
+        points = np.vstack([[[75, 75], [76, 74]], points])
+    index = np.arange(len(points)) % (n + 1)  # some win ties, some lose them
+    radius2 = _relocate._reach(state)[1]
+    runs = [
+        _relocate.insertion_changes(state, points, index, radius2),
+        _relocate.insertion_changes(state, points, index, radius2, parallel=False),
+    ]
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    runs.append(_relocate.insertion_changes(state, points, index, radius2))
+    for run in runs[1:]:
+        np.testing.assert_array_equal(runs[0].gain, run.gain)
+        np.testing.assert_array_equal(runs[0].loser_ptr, run.loser_ptr)
+        np.testing.assert_array_equal(runs[0].loser_idx, run.loser_idx)
+    if case == "ring":
+        assert len(runs[0].losers(0)) > 32  # the numpy fallback was taken
+
+
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("seed", range(4))
+def test_the_compiled_keeping_is_the_numpy_one(seed):
+    rng = np.random.default_rng(seed)
+    n, k, count = 60, 5, 40
+    sites = rng.choice(n, count, replace=False)
+    cost = rng.normal(0, 1, n)
+    gain = rng.normal(-0.5, 1, count)
+    table = rng.integers(-1, n, (n, k))
+    receives = (table >= 0) & (rng.random((n, k)) < 0.7)
+    lengths = rng.integers(0, 4, count)
+    ptr = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    idx = rng.integers(0, n, ptr[-1]).astype(np.int64)
+    outs = []
+    for keep_pairs in (_kernels.keep_pairs, _relocate._keep_pairs_numpy):
+        used, keep = np.zeros(n, bool), np.zeros(count, np.int64)
+        kept, predicted = keep_pairs(sites, cost, gain, table, receives, ptr, idx, used, keep)
+        outs.append((kept, predicted, used, keep[:kept]))
+    assert outs[0][0] == outs[1][0] > 0
+    assert outs[0][1] == outs[1][1]
+    np.testing.assert_array_equal(outs[0][2], outs[1][2])
+    np.testing.assert_array_equal(outs[0][3], outs[1][3])

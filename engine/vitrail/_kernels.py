@@ -5,8 +5,10 @@ They serve five modules: :mod:`vitrail._voronoi` (``nearest_labels``),
 (``local_sweep``, ``evaluate_sites``, ``walk_group``, ``estimate_moves``,
 ``greedy_colouring``, ``cell_boxes``, ``label_neighbours``),
 :mod:`vitrail._relocate`
-(``second_nearest``, ``insertion_sums``, ``cell_candidates``, ``relocation_pairs``,
-``pixel_errors``) and
+(``relocation_pairs`` and, at the end, ``cell_reach``, ``race_candidates``,
+``deletion_slots``, ``deletion_sums``, ``insertion_sums_in``, ``insertion_sums_parallel``,
+``keep_pairs``, which replace ``second_nearest``, ``insertion_sums``, ``cell_candidates``
+and ``pixel_errors``, no longer called) and
 :mod:`vitrail._lead` (``lead_blend``).  Each of those keeps its numpy code and asks
 :data:`AVAILABLE` which to run.  They stay in one module rather than beside the modules
 they serve, on purpose:
@@ -183,6 +185,13 @@ __all__ = [
     "insertion_sums",
     "cell_candidates",
     "relocation_pairs",
+    "cell_reach",
+    "race_candidates",
+    "deletion_slots",
+    "deletion_sums",
+    "insertion_sums_in",
+    "insertion_sums_parallel",
+    "keep_pairs",
     "reference_sums",
     "cell_boxes",
     "pixel_errors",
@@ -1682,3 +1691,296 @@ def pixel_errors(labels, color, wt, colors, err):
             d = np.float64(color[p, c]) - colors[k, c]
             acc += d * d
         err[p] = wt[p] * acc
+
+
+# --- relocation ---
+#
+# The relocation round's passes (:func:`vitrail._relocate.plan_round`), each the numpy code
+# of :mod:`vitrail._relocate` in one loop: the same integers, and every float sum added in
+# pixel order (as numpy's bincount adds) or in the order of the numpy code's offsets.
+
+
+@_jit
+def cell_reach(labels, xy, reach, boxes):
+    """Per cell ``k``: ``reach[k]``, the largest squared distance of its pixels to its site,
+    and ``boxes[k]`` as :func:`cell_boxes` gives it; returns the largest reach of all (one
+    pass over the labels, for :func:`vitrail._relocate._ranking`)."""
+    n = xy.shape[0]
+    height = labels.shape[0]
+    width = labels.shape[1]
+    for i in range(n):
+        reach[i] = 0
+        boxes[i, 0] = height
+        boxes[i, 1] = -1
+        boxes[i, 2] = width
+        boxes[i, 3] = -1
+    top = 0
+    for y in range(height):
+        for x in range(width):
+            k = labels[y, x]
+            dx = x - xy[k, 0]
+            dy = y - xy[k, 1]
+            d = dx * dx + dy * dy
+            if d > reach[k]:
+                reach[k] = d
+                if d > top:
+                    top = d
+            if y < boxes[k, 0]:
+                boxes[k, 0] = y
+            if y + 1 > boxes[k, 1]:
+                boxes[k, 1] = y + 1
+            if x < boxes[k, 2]:
+                boxes[k, 2] = x
+            if x + 1 > boxes[k, 3]:
+                boxes[k, 3] = x + 1
+    for i in range(n):
+        if boxes[i, 1] < 0:
+            boxes[i, 0] = xy[i, 1]
+            boxes[i, 1] = xy[i, 1] + 1
+            boxes[i, 2] = xy[i, 0]
+            boxes[i, 3] = xy[i, 0] + 1
+    return top
+
+
+@_jit
+def race_candidates(labels, color, wt, colors, race, chosen, best, best_at, centre):
+    """:func:`pixel_errors` and :func:`cell_candidates` in one pass, over the ``chosen``
+    cells' pixels only, with ``race`` (S, H, W) the exponential draws: a pixel's race value
+    is its draw over its error squared (over 0: infinity, or NaN for a draw of 0, as numpy
+    divides)."""
+    height = labels.shape[0]
+    width = labels.shape[1]
+    channels = color.shape[1]
+    samples = race.shape[0]
+    for y in range(height):
+        for x in range(width):
+            k = labels[y, x]
+            if not chosen[k]:
+                continue
+            p = y * width + x
+            d = np.float64(color[p, 0]) - colors[k, 0]
+            acc = d * d
+            for c in range(1, channels):
+                d = np.float64(color[p, c]) - colors[k, c]
+                acc += d * d
+            e = wt[p] * acc
+            if best_at[k, 0] < 0 or e > best[k, 0]:
+                best[k, 0] = e
+                best_at[k, 0] = p
+            centre[k, 0] += e * x
+            centre[k, 1] += e * y
+            centre[k, 2] += e
+            ee = e * e
+            for r in range(samples):
+                draw = race[r, y, x]
+                if ee != 0.0:
+                    v = draw / ee
+                elif draw > 0.0:
+                    v = np.inf
+                else:
+                    v = np.nan
+                if best_at[k, 1 + r] < 0 or v < best[k, 1 + r]:
+                    best[k, 1 + r] = v
+                    best_at[k, 1 + r] = p
+
+
+@_pjit
+def deletion_slots(labels, xy, table, boxes, slot, d2):
+    """:func:`second_nearest`, cell by cell within each cell's box (cells run in parallel;
+    each writes its own pixels only): per pixel the slot, in its cell's row of ``table``,
+    of its nearest other site (squared distance, then the lower index) and that squared
+    distance; -1 and 0 for a cell without neighbours."""
+    n = xy.shape[0]
+    kk = table.shape[1]
+    width = labels.shape[1]
+    bits = 1
+    while (1 << bits) < kk:
+        bits += 1
+    mask = (1 << bits) - 1
+    chunk = 64
+    for c0 in _prange((n + chunk - 1) // chunk):
+        # A cell's neighbours by index, so the least (distance << bits | rank) is the
+        # nearest, then the lowest index.
+        ks = np.empty(kk, np.int64)
+        js = np.empty(kk, np.int64)
+        xs = np.empty(kk, np.int64)
+        ys = np.empty(kk, np.int64)
+        for i in range(c0 * chunk, min(n, (c0 + 1) * chunk)):
+            m = 0
+            for k in range(kk):
+                j = table[i, k]
+                if j < 0:
+                    continue
+                a = m
+                while a > 0 and js[a - 1] > j:
+                    js[a] = js[a - 1]
+                    ks[a] = ks[a - 1]
+                    xs[a] = xs[a - 1]
+                    ys[a] = ys[a - 1]
+                    a -= 1
+                js[a] = j
+                ks[a] = k
+                xs[a] = xy[j, 0]
+                ys[a] = xy[j, 1]
+                m += 1
+            for y in range(boxes[i, 0], boxes[i, 1]):
+                for x in range(boxes[i, 2], boxes[i, 3]):
+                    if labels[y, x] != i:
+                        continue
+                    p = y * width + x
+                    if m == 0:
+                        slot[p] = -1
+                        d2[p] = 0
+                        continue
+                    dx = x - xs[0]
+                    dy = y - ys[0]
+                    best = (dx * dx + dy * dy) << bits
+                    for a in range(1, m):
+                        dx = x - xs[a]
+                        dy = y - ys[a]
+                        best = min(best, ((dx * dx + dy * dy) << bits) | a)
+                    slot[p] = ks[best & mask]
+                    d2[p] = best >> bits
+
+
+@_pjit
+def deletion_sums(labels, slot, wt, wc, q, parts, count, dW, dS, dQ):
+    """Per (cell, slot): the count and sums W, S, Q of the pixels that would go to that
+    neighbour (pixels of slot -1 add to none), in pixel order as numpy's bincount adds:
+    ``parts`` ranges of cells run in parallel, each scanning every pixel for its own."""
+    n = count.shape[0]
+    channels = wc.shape[0]
+    for t in _prange(parts):
+        lo = n * t // parts
+        hi = n * (t + 1) // parts
+        for p in range(labels.shape[0]):
+            i = labels[p]
+            s = slot[p]
+            if i < lo or i >= hi or s < 0:
+                continue
+            count[i, s] += 1
+            dW[i, s] += wt[p]
+            dQ[i, s] += q[p]
+            for ch in range(channels):
+                dS[i, s, ch] += wc[ch, p]
+
+
+@_jit
+def _insertion_one(m, points, index, ox, oy, labels, width, height, xy, wt, wc, q, new_w, new_s,
+                   new_q, pair_cell, pair_w, pair_s, pair_q, pair_count):  # fmt: skip
+    """Candidate ``m`` of :func:`insertion_sums` (the same loop)."""
+    channels = wc.shape[0]
+    cap = pair_cell.shape[1]
+    px = points[m, 0]
+    py = points[m, 1]
+    count = 0
+    for k in range(ox.shape[0]):
+        qx = px + ox[k]
+        qy = py + oy[k]
+        if qx < 0 or qx >= width or qy < 0 or qy >= height:
+            continue
+        p = qy * width + qx
+        own = labels[p]
+        dx = qx - xy[own, 0]
+        dy = qy - xy[own, 1]
+        d_old = dx * dx + dy * dy
+        d_new = ox[k] * ox[k] + oy[k] * oy[k]
+        if not (d_new < d_old or (d_new == d_old and index[m] < own)):
+            continue
+        new_w[m] += wt[p]
+        new_q[m] += q[p]
+        for c in range(channels):
+            new_s[m, c] += wc[c, p]
+        if count < 0:
+            continue
+        slot = -1
+        for j in range(count):
+            if pair_cell[m, j] == own:
+                slot = j
+                break
+        if slot < 0:
+            if count == cap:
+                count = -1
+                continue
+            slot = count
+            pair_cell[m, slot] = own
+            count += 1
+        pair_w[m, slot] += wt[p]
+        pair_q[m, slot] += q[p]
+        for c in range(channels):
+            pair_s[m, slot, c] += wc[c, p]
+    pair_count[m] = count
+
+
+@_jit
+def insertion_sums_in(order, points, index, ox, oy, labels, width, height, xy, wt, wc, q, new_w,
+                      new_s, new_q, pair_cell, pair_w, pair_s, pair_q, pair_count):  # fmt: skip
+    """:func:`insertion_sums`, the candidates taken in ``order`` (a raster order reads the
+    picture's arrays in far fewer cache lines; each candidate's sums are its own)."""
+    for t in range(order.shape[0]):
+        _insertion_one(
+            order[t], points, index, ox, oy, labels, width, height, xy, wt, wc, q, new_w,
+            new_s, new_q, pair_cell, pair_w, pair_s, pair_q, pair_count,
+        )  # fmt: skip
+
+
+@_pjit
+def insertion_sums_parallel(order, points, index, ox, oy, labels, width, height, xy, wt, wc, q,
+                            new_w, new_s, new_q, pair_cell, pair_w, pair_s, pair_q,
+                            pair_count):  # fmt: skip
+    """:func:`insertion_sums_in`, the candidates in parallel (each writes its own rows
+    only, so the sums are the same for any number of threads)."""
+    for t in _prange(order.shape[0]):
+        _insertion_one(
+            order[t], points, index, ox, oy, labels, width, height, xy, wt, wc, q, new_w,
+            new_s, new_q, pair_cell, pair_w, pair_s, pair_q, pair_count,
+        )  # fmt: skip
+
+
+@_jit
+def keep_pairs(sites, cost, gain, table, receives, loser_ptr, loser_idx, used, keep):
+    """The last check of :func:`vitrail._relocate.plan_round`: in order, each pair ``k``
+    that still lowers E_color and whose cells (the site's, its receivers', its insertion's
+    losers) are distinct and meet no pair kept before is kept (``keep``, ``used``).
+    Returns the number kept and their summed change, added in order."""
+    n = used.shape[0]
+    kk = table.shape[1]
+    stamp = np.full(n, -1, np.int64)
+    kept = 0
+    predicted = 0.0
+    for k in range(sites.shape[0]):
+        i = sites[k]
+        change = cost[i] + gain[k]
+        if change >= 0:
+            continue
+        ok = True
+        stamp[i] = k
+        if used[i]:
+            ok = False
+        for a in range(kk):
+            if not ok:
+                break
+            if receives[i, a]:
+                j = table[i, a]
+                if used[j] or stamp[j] == k:
+                    ok = False
+                stamp[j] = k
+        for z in range(loser_ptr[k], loser_ptr[k + 1]):
+            if not ok:
+                break
+            j = loser_idx[z]
+            if used[j] or stamp[j] == k:
+                ok = False
+            stamp[j] = k
+        if not ok:
+            continue
+        used[i] = True
+        for a in range(kk):
+            if receives[i, a]:
+                used[table[i, a]] = True
+        for z in range(loser_ptr[k], loser_ptr[k + 1]):
+            used[loser_idx[z]] = True
+        keep[kept] = k
+        kept += 1
+        predicted += change
+    return kept, predicted

@@ -33,7 +33,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _kernels
-from ._energy import CellStats
 from ._voronoi import site_neighbours, tie_key
 
 __all__ = ["relocation_round", "Plan"]
@@ -65,13 +64,8 @@ def _neighbour_table(xy: np.ndarray) -> np.ndarray:
 
 def _second(labels: np.ndarray, xy: np.ndarray, table: np.ndarray, width: int):
     """For every pixel: the slot (in its site's row of ``table``) of its nearest other site,
-    and that site's squared distance (compiled where numba is, the same integers)."""
+    and that site's squared distance (compiled: :func:`vitrail._kernels.deletion_slots`)."""
     n_pixels = len(labels)
-    if _kernels.AVAILABLE:
-        slot = np.empty(n_pixels, np.int64)
-        d2 = np.empty(n_pixels, np.int64)
-        _kernels.second_nearest(labels, width, xy, table, slot, d2)
-        return slot, d2
     slot = np.empty(n_pixels, np.int64)
     d2 = np.empty(n_pixels, np.int64)
     for start in range(0, n_pixels, _CHUNK):
@@ -102,19 +96,33 @@ class Deletions:
     d2: np.ndarray  # (P,) its squared distance
 
 
-def deletion_costs(state, table: np.ndarray) -> Deletions:
+def deletion_costs(state, table: np.ndarray, boxes: np.ndarray | None = None) -> Deletions:
+    """The cost of deleting each site alone (``boxes``: the cells' bounding boxes, as
+    :func:`vitrail._optimize._cell_boxes` gives them, if known)."""
     ref, st = state.ref, state.stats
     n, k = table.shape
     width = ref.shape[1]
-    labels = state.labels.reshape(-1).astype(np.int64)
-    slot, d2 = _second(labels, state.xy, table, width)
-    code = labels * k + slot
-    count = np.bincount(code, minlength=n * k).reshape(n, k)
-    if _kernels.AVAILABLE:  # one pass, the same sums as the bincounts (pixel order)
-        sums = CellStats.from_labels(ref, code, n * k)
-        dW, dQ = sums.W.reshape(n, k), sums.Q.reshape(n, k)
-        dS = sums.S.reshape(n, k, ref.channels)
+    if _kernels.AVAILABLE:  # cell by cell, in parallel: the same slots, the same sums
+        if boxes is None:
+            from ._optimize import _cell_boxes
+
+            boxes = _cell_boxes(state.labels, state.xy)
+        # The smallest integers that hold them: these passes are memory-bound.
+        h, w = ref.shape
+        slot = np.empty(state.labels.size, np.int8 if k < 128 else np.int64)
+        d2 = np.empty(state.labels.size, np.int32 if h * h + w * w < 2**31 else np.int64)
+        count = np.zeros((n, k), np.int64)
+        dW, dQ, dS = np.zeros((n, k)), np.zeros((n, k)), np.zeros((n, k, ref.channels))
+        _kernels.deletion_slots(state.labels, state.xy, table, boxes, slot, d2)
+        parts = max(1, min(_kernels.threads(), 64))
+        _kernels.deletion_sums(
+            state.labels.reshape(-1), slot, ref.w, ref.wc, ref.q, parts, count, dW, dS, dQ
+        )
     else:
+        labels = state.labels.reshape(-1).astype(np.int64)
+        slot, d2 = _second(labels, state.xy, table, width)
+        code = labels * k + slot
+        count = np.bincount(code, minlength=n * k).reshape(n, k)
         dW = np.bincount(code, weights=ref.w, minlength=n * k).reshape(n, k)
         dQ = np.bincount(code, weights=ref.q, minlength=n * k).reshape(n, k)
         dS = np.stack(
@@ -122,10 +130,17 @@ def deletion_costs(state, table: np.ndarray) -> Deletions:
             axis=1,
         ).reshape(n, k, ref.channels)
     receives = count > 0
-    j = np.where(receives, table, 0)
-    new = state.energies(st.W[j] + dW, st.S[j] + dS, st.Q[j] + dQ, state.colors[j])
-    change = np.where(receives, new - state.cell_e[j], 0.0).sum(axis=1)
-    return Deletions(change - state.cell_e, table, receives, slot, d2)
+    # The cells that would receive pixels, each valued alone (element by element, as on
+    # the whole (N, K) table), then their changes added along the rows of the table.
+    rows, cols = np.nonzero(receives)
+    j = table[rows, cols]
+    new = state.energies(
+        st.W[j] + dW[rows, cols], st.S[j] + dS[rows, cols], st.Q[j] + dQ[rows, cols],
+        state.colors[j],
+    )  # fmt: skip
+    change = np.zeros((n, k))
+    change[rows, cols] = new - state.cell_e[j]
+    return Deletions(change.sum(axis=1) - state.cell_e, table, receives, slot, d2)
 
 
 def _candidates(state, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -137,24 +152,22 @@ def _candidates(state, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray
     h, w = ref.shape
     n = len(state.xy)
     labels = state.labels
-    if _kernels.AVAILABLE:  # one pass, the same float64 numbers
-        err = np.empty(h * w)
-        _kernels.pixel_errors(labels.reshape(-1), ref.color, ref.w, state.colors, err)
-        err = err.reshape(h, w)
-    else:
-        diff = ref.color.astype(np.float64) - state.colors[labels.reshape(-1)]
-        err = (ref.w * (diff * diff).sum(axis=1)).reshape(h, w)
     many = max(1, int(math.ceil(n * CANDIDATE_CELLS)))
     chosen = np.zeros(n, bool)
     chosen[np.argsort(-state.cell_e, kind="stable")[:many]] = True
-    with np.errstate(divide="ignore"):
-        race = rng.exponential(size=(SAMPLES, h, w)) / (err * err)[None]
     best = np.zeros((n, 1 + SAMPLES))
     best_at = np.full((n, 1 + SAMPLES), -1, np.int64)
     centre = np.zeros((n, 3))
-    if _kernels.AVAILABLE:
-        _kernels.cell_candidates(labels, err, race, chosen, best, best_at, centre)
+    if _kernels.AVAILABLE:  # one pass over the chosen cells' pixels, the same numbers
+        draws = rng.exponential(size=(SAMPLES, h, w))
+        _kernels.race_candidates(
+            labels, ref.color, ref.w, state.colors, draws, chosen, best, best_at, centre
+        )
     else:
+        diff = ref.color.astype(np.float64) - state.colors[labels.reshape(-1)]
+        err = (ref.w * (diff * diff).sum(axis=1)).reshape(h, w)
+        with np.errstate(divide="ignore"):
+            race = rng.exponential(size=(SAMPLES, h, w)) / (err * err)[None]
         _cell_candidates_numpy(labels, err, race, chosen, best_at, centre)
     cells = np.nonzero(chosen)[0]
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -199,10 +212,14 @@ def _cell_candidates_numpy(labels, err, race, chosen, best_at, centre) -> None:
 @dataclass
 class Insertions:
     """The change of E_color of inserting a site at each candidate, and the cells it takes
-    pixels from (``losers[m]``)."""
+    pixels from (``loser_idx[loser_ptr[m] : loser_ptr[m + 1]]``, ascending)."""
 
     gain: np.ndarray  # (M,)
-    losers: list
+    loser_ptr: np.ndarray  # (M + 1,) int64
+    loser_idx: np.ndarray  # int64
+
+    def losers(self, m: int) -> np.ndarray:
+        return self.loser_idx[self.loser_ptr[m] : self.loser_ptr[m + 1]]
 
 
 def _offsets(radius2: int) -> tuple[np.ndarray, np.ndarray]:
@@ -248,9 +265,10 @@ def _insertion_sums_numpy(state, points, index, ox, oy):
     return (W, S, Q), (pairs // n, pairs % n, dW, dS, dQ)
 
 
-def _insertion_sums(state, points, index, ox, oy):
+def _insertion_sums(state, points, index, ox, oy, parallel=True):
     """:func:`_insertion_sums_numpy`, compiled where numba is (the same sums, added in the
-    same order); a candidate taking from very many cells falls back to numpy."""
+    same order; on numba's threads if ``parallel``); a candidate taking from very many
+    cells falls back to numpy."""
     if not _kernels.AVAILABLE:
         return _insertion_sums_numpy(state, points, index, ox, oy)
     ref = state.ref
@@ -260,9 +278,11 @@ def _insertion_sums(state, points, index, ox, oy):
     cell = np.full((m, cap), -1, np.int64)
     dW, dQ, dS = np.zeros((m, cap)), np.zeros((m, cap)), np.zeros((m, cap, channels))
     count = np.zeros(m, np.int64)
-    _kernels.insertion_sums(
-        points, index, ox, oy, state.labels.reshape(-1), w, h, state.xy, ref.w, ref.wc,
-        ref.q, W, S, Q, cell, dW, dS, dQ, count,
+    order = np.argsort(points[:, 1] * w + points[:, 0], kind="stable")  # raster order
+    kernel = _kernels.insertion_sums_parallel if parallel else _kernels.insertion_sums_in
+    kernel(
+        order, points, index, ox, oy, state.labels.reshape(-1), w, h, state.xy, ref.w,
+        ref.wc, ref.q, W, S, Q, cell, dW, dS, dQ, count,
     )  # fmt: skip
     over = np.nonzero(count < 0)[0]
     count[over] = 0
@@ -282,21 +302,27 @@ def _insertion_sums(state, points, index, ox, oy):
     return (W, S, Q), tuple(pairs)
 
 
-def insertion_changes(state, points: np.ndarray, index: np.ndarray, radius2: int) -> Insertions:
+def insertion_changes(
+    state, points: np.ndarray, index: np.ndarray, radius2: int, parallel: bool = True
+) -> Insertions:
     """Exact change of E_color of inserting, alone, a site of index ``index[m]`` (for the
     tie rule) at each of ``points`` (M, 2).  A pixel joins it when strictly nearer than
     its own site, or as near with a lower index.  ``radius2`` bounds the squared distance
-    of every pixel to its site, so the pixels that can join lie within it."""
+    of every pixel to its site, so the pixels that can join lie within it.  ``parallel``:
+    on numba's threads (the same numbers)."""
     ref, st = state.ref, state.stats
     w = ref.shape[1]
     ox, oy = _offsets(radius2)
     gains = np.zeros(len(points))
-    losers: list = [None] * len(points)
-    per = max(1, _CHUNK // max(len(ox), 1))
-    for start in range(0, len(points), per):
+    counts = np.zeros(len(points), np.int64)
+    pieces = [np.zeros(0, np.int64)]
+    # The numpy code holds (candidates, offsets) arrays: it goes a chunk at a time.  The
+    # compiled code takes them all at once (each candidate's numbers are its own).
+    per = max(1, _CHUNK // max(len(ox), 1)) if not _kernels.AVAILABLE else len(points)
+    for start in range(0, len(points), max(per, 1)):
         m = np.arange(start, min(len(points), start + per))
         (W, S, Q), (pair_m, pair_j, dW, dS, dQ) = _insertion_sums(
-            state, points[m], index[m], ox, oy
+            state, points[m], index[m], ox, oy, parallel
         )
         # The new cell: every pixel it takes ...
         site_color = ref.color[points[m, 1] * w + points[m, 0]].astype(np.float64)
@@ -306,10 +332,10 @@ def insertion_changes(state, points: np.ndarray, index: np.ndarray, radius2: int
             st.W[pair_j] - dW, st.S[pair_j] - dS, st.Q[pair_j] - dQ, state.colors[pair_j]
         )
         np.add.at(gains, m[pair_m], new - state.cell_e[pair_j])
-        bounds = np.searchsorted(pair_m, np.arange(len(m) + 1))
-        for a in range(len(m)):
-            losers[m[a]] = pair_j[bounds[a] : bounds[a + 1]]
-    return Insertions(gains, losers)
+        counts[m] = np.bincount(pair_m, minlength=len(m))
+        pieces.append(pair_j)
+    ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return Insertions(gains, ptr, np.concatenate(pieces).astype(np.int64))
 
 
 @dataclass
@@ -330,35 +356,69 @@ def _cell_reach(labels: np.ndarray, reach: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
-def _cell_pixels(labels, i: int, box) -> tuple[np.ndarray, np.ndarray]:
-    y0, y1, x0, x1 = box
-    ys, xs = np.nonzero(labels[y0:y1, x0:x1] == i)
-    return ys + y0, xs + x0
-
-
-def _ranking(state, points: np.ndarray):
-    """The ranking pass of :func:`plan_round`: the insertions at ``points`` valued within a
-    typical cell's reach (a few wide cells reach further; the pairs are valued exactly,
-    within the largest reach, at the end), losing every tie (the pair's own index is used
-    then too).  Returns them and that largest squared reach."""
+def _reach(state) -> tuple[np.ndarray, int, np.ndarray]:
+    """Each cell's largest squared distance of a pixel to its site (N,), the largest of
+    all, and the cells' boxes (:func:`vitrail._optimize._cell_boxes`)."""
     xy = state.xy
     n = len(xy)
+    if _kernels.AVAILABLE:  # one pass over the labels, without whole-image temporaries
+        cells = np.zeros(n, np.int64)
+        boxes = np.zeros((n, 4), np.int64)
+        radius2 = _kernels.cell_reach(state.labels, xy, cells, boxes)
+        return cells, int(radius2), boxes
+    from ._optimize import _cell_boxes
+
     h, w = state.ref.shape
     labels = state.labels.reshape(-1)
     pix = np.arange(h * w)
     dx = pix % w - xy[labels, 0]
     dy = pix // w - xy[labels, 1]
     reach = dx * dx + dy * dy
-    radius2 = int(reach.max())  # no pixel is farther from its site: an exact bound
-    typical = int(np.percentile(_cell_reach(labels, reach, n), 95))
-    found = insertion_changes(state, points, np.full(len(points), n, np.int64), typical)
+    # No pixel is farther from its site: an exact bound.
+    return _cell_reach(labels, reach, n), int(reach.max()), _cell_boxes(state.labels, xy)
+
+
+def _cell_pixels(labels, i: int, box) -> tuple[np.ndarray, np.ndarray]:
+    y0, y1, x0, x1 = box
+    ys, xs = np.nonzero(labels[y0:y1, x0:x1] == i)
+    return ys + y0, xs + x0
+
+
+def _ranking(state, points: np.ndarray, reach=None):
+    """The ranking pass of :func:`plan_round`: the insertions at ``points`` valued within a
+    typical cell's reach (a few wide cells reach further; the pairs are valued exactly,
+    within the largest reach, at the end), losing every tie (the pair's own index is used
+    then too).  Returns them and that largest squared reach (``reach``: :func:`_reach`'s,
+    if known)."""
+    n = len(state.xy)
+    cells, radius2, _ = _reach(state) if reach is None else reach
+    typical = int(np.percentile(cells, 95))
+    # On one thread: it runs beside the triangulation, which takes a core of its own.
+    index = np.full(len(points), n, np.int64)
+    found = insertion_changes(state, points, index, typical, parallel=False)
     return found, radius2
 
 
-def plan_round(state, rng: np.random.Generator) -> Plan:
-    """The pairs (deletion, insertion) of one relocation round (see the module docstring)."""
-    from ._optimize import _cell_boxes
+def _keep_pairs_numpy(sites, cost, gain, table, receives, loser_ptr, loser_idx, used, keep):
+    """:func:`vitrail._kernels.keep_pairs` in numpy."""
+    kept = 0
+    predicted = 0.0
+    for k, i in enumerate(sites.tolist()):
+        change = cost[i] + gain[k]
+        losers = loser_idx[loser_ptr[k] : loser_ptr[k + 1]]
+        zone = np.concatenate([[i], table[i][receives[i]], losers])
+        if change >= 0 or used[zone].any() or len(np.unique(zone)) != len(zone):
+            continue
+        used[zone] = True
+        keep[kept] = k
+        kept += 1
+        predicted += change
+    return kept, predicted
 
+
+def plan_round(state, rng: np.random.Generator, neighbours=None) -> Plan:
+    """The pairs (deletion, insertion) of one relocation round (see the module docstring).
+    ``neighbours``: a future of :func:`_neighbour_table` of the sites, if one was started."""
     xy = state.xy
     n = len(xy)
     if n < 3:
@@ -368,29 +428,27 @@ def plan_round(state, rng: np.random.Generator) -> Plan:
     from concurrent.futures import ThreadPoolExecutor
 
     with ThreadPoolExecutor(1, thread_name_prefix="vitrail-delaunay") as pool:
-        neighbours = pool.submit(_neighbour_table, xy.copy())
+        if neighbours is None:
+            neighbours = pool.submit(_neighbour_table, xy.copy())
         points, cells = _candidates(state, rng)
-        ranked = _ranking(state, points)
+        reach = _reach(state)
+        found, radius2 = _ranking(state, points, reach)
+        boxes = reach[2]
         table = neighbours.result()
-    deletions = deletion_costs(state, table)
-    found, radius2 = ranked
+    deletions = deletion_costs(state, table, boxes)
     # The best candidate of each cell, best first.
     order = np.lexsort((found.gain, cells))
     best_of_cell = order[np.r_[True, cells[order][1:] != cells[order][:-1]]]
     best_of_cell = best_of_cell[found.gain[best_of_cell] < 0]
     best_of_cell = best_of_cell[np.argsort(found.gain[best_of_cell], kind="stable")]
     by_cost = np.argsort(deletions.cost, kind="stable")
-    boxes = _cell_boxes(state.labels, xy)
-    lengths = np.array([len(z) for z in found.losers], np.int64)
-    loser_ptr = np.concatenate([[0], np.cumsum(lengths)])
-    loser_idx = np.concatenate([np.zeros(0, np.int64), *found.losers]).astype(np.int64)
     used = np.zeros(n, bool)
     sites = np.zeros(n, np.int64)
     cand = np.zeros(n, np.int64)
     pair_args = (
-        best_of_cell, by_cost, deletions.cost, found.gain, loser_ptr, loser_idx, table,
-        deletions.receives, boxes, state.labels, deletions.d2, deletions.slot, xy, points,
-        TRIES, used, sites, cand,
+        best_of_cell, by_cost, deletions.cost, found.gain, found.loser_ptr, found.loser_idx,
+        table, deletions.receives, boxes, state.labels, deletions.d2, deletions.slot, xy,
+        points, TRIES, used, sites, cand,
     )  # fmt: skip
     if _kernels.AVAILABLE:
         count = _kernels.relocation_pairs(*pair_args)
@@ -404,18 +462,17 @@ def plan_round(state, rng: np.random.Generator) -> Plan:
     # and keep the pairs that still lower E_color and still change disjoint cells.
     exact = insertion_changes(state, points[cand], sites, radius2)
     used = np.zeros(n, bool)
-    keep = []
-    predicted = 0.0
-    for k, i in enumerate(sites.tolist()):
-        change = deletions.cost[i] + exact.gain[k]
-        zone = np.concatenate([[i], table[i][deletions.receives[i]], exact.losers[k]])
-        if change >= 0 or used[zone].any() or len(np.unique(zone)) != len(zone):
-            continue
-        used[zone] = True
-        keep.append(k)
-        predicted += change
-    keep = np.array(keep, np.int64)
-    return Plan(sites[keep], points[cand[keep]], predicted, used)
+    keep = np.zeros(count, np.int64)
+    keep_args = (
+        sites, deletions.cost, exact.gain, table, deletions.receives, exact.loser_ptr,
+        exact.loser_idx, used, keep,
+    )  # fmt: skip
+    if _kernels.AVAILABLE:
+        kept, predicted = _kernels.keep_pairs(*keep_args)
+    else:
+        kept, predicted = _keep_pairs_numpy(*keep_args)
+    keep = keep[:kept]
+    return Plan(sites[keep], points[cand[keep]], np.float64(predicted), used)
 
 
 def _relocation_pairs_numpy(best_of_cell, by_cost, cost, gain, loser_ptr, loser_idx, table,
@@ -511,8 +568,13 @@ def relocation_round(state, backend, rng: np.random.Generator):
     changed in place.  Its sums are recomputed first, so the plan depends only on the sites
     and their labels, not on the rounding of the steps before (the GL backend's sums
     differ from the CPU's in the last bits, and flat pictures have many equal costs)."""
-    state.refresh()
-    plan = plan_round(state, rng)
+    from concurrent.futures import ThreadPoolExecutor
+
+    # The triangulation only needs the sites: it starts before the sums are recomputed.
+    with ThreadPoolExecutor(1, thread_name_prefix="vitrail-delaunay") as pool:
+        neighbours = pool.submit(_neighbour_table, state.xy.copy()) if len(state.xy) >= 3 else None
+        state.refresh()
+        plan = plan_round(state, rng, neighbours)
     if len(plan.sites):
         state.xy[plan.sites] = plan.points
         state.labels = backend.labels(state.xy, state.ref.shape)
