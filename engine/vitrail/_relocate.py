@@ -114,7 +114,7 @@ def deletion_costs(state, table: np.ndarray, boxes: np.ndarray | None = None) ->
         count = np.zeros((n, k), np.int64)
         dW, dQ, dS = np.zeros((n, k)), np.zeros((n, k)), np.zeros((n, k, ref.channels))
         _kernels.deletion_slots(state.labels, state.xy, table, boxes, slot, d2)
-        parts = max(1, min(_kernels.threads(), 64))
+        parts = max(1, min(_kernels.threads(), 8))  # each scans every pixel
         _kernels.deletion_sums(
             state.labels.reshape(-1), slot, ref.w, ref.wc, ref.q, parts, count, dW, dS, dQ
         )
