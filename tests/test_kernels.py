@@ -331,3 +331,18 @@ def test_touching_cells_past_a_table_row(monkeypatch):
     slow = opt._touching(labels, 42)
     np.testing.assert_array_equal(fast, slow)
     assert len(fast) == 40 + 39 + 40  # the top cell's, the row's, the bottom cell's
+
+
+@needs_numba
+@pytest.mark.parametrize("shape", [(9, 14, 3), (10, 7, 1), (5, 6, 4), (11, 13)])
+def test_halve_equals_numpy_bit_for_bit(monkeypatch, shape):
+    # A last odd row or column is dropped; four float32 added in float64 are exact, so
+    # the compiled means are numpy's, bit for bit.
+    rng = np.random.default_rng(len(shape))
+    a = (rng.random(shape) * rng.choice([1e-30, 1.0, 1e30], shape)).astype(np.float32)
+    fast = opt._halve(a)
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    slow = opt._halve(a)
+    assert fast.dtype == slow.dtype == np.float32 and fast.shape == slow.shape
+    np.testing.assert_array_equal(fast.view(np.uint32), slow.view(np.uint32))
+

@@ -1682,3 +1682,24 @@ def pixel_errors(labels, color, wt, colors, err):
             d = np.float64(color[p, c]) - colors[k, c]
             acc += d * d
         err[p] = wt[p] * acc
+
+
+# --- global step and set-up --------------------------------------------------------------
+
+
+@_pjit
+def halve(a, out):
+    """2x2 box mean of ``a`` (H, W, C) float32 into ``out`` (H // 2, W // 2, C) float32, as
+    :func:`vitrail._optimize._halve` (four float32 added in float64 are exact, so any
+    order; then / 4, rounded to float32); rows run in parallel."""
+    h, w, channels = out.shape
+    for y in _prange(h):
+        for x in range(w):
+            for c in range(channels):
+                s = (
+                    np.float64(a[2 * y, 2 * x, c])
+                    + np.float64(a[2 * y, 2 * x + 1, c])
+                    + np.float64(a[2 * y + 1, 2 * x, c])
+                    + np.float64(a[2 * y + 1, 2 * x + 1, c])
+                )
+                out[y, x, c] = np.float32(s / 4.0)

@@ -991,6 +991,11 @@ def _halve(a: np.ndarray | None) -> np.ndarray | None:
     if a is None:
         return None
     h, w = a.shape[0] // 2, a.shape[1] // 2
+    if _kernels.AVAILABLE:  # one parallel pass, the same float32 means
+        full = np.ascontiguousarray(a, np.float32)
+        out = np.empty((h, w, *full.shape[2:]), np.float32)
+        _kernels.halve(full.reshape(*full.shape[:2], -1), out.reshape(h, w, -1))
+        return out
     b = np.asarray(a[: 2 * h, : 2 * w], np.float32)
     halved = b.reshape(h, 2, w, 2, *b.shape[2:]).mean(axis=(1, 3), dtype=np.float64)
     return halved.astype(np.float32)
