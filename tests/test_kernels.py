@@ -346,3 +346,22 @@ def test_halve_equals_numpy_bit_for_bit(monkeypatch, shape):
     assert fast.dtype == slow.dtype == np.float32 and fast.shape == slow.shape
     np.testing.assert_array_equal(fast.view(np.uint32), slow.view(np.uint32))
 
+
+@needs_numba
+def test_labels_where_keys_would_not_fit(monkeypatch):
+    # Distance and index in one int64 key, unless a key could overflow (a picture of
+    # millions of pixels a side): then the comparisons one by one, the same labels.
+    rng = np.random.default_rng(5)
+    h, w = 23, 31
+    xy = np.concatenate([rng.integers(0, [w, h], (40, 2)), [[0, 0], [w - 1, h - 1]]])
+    xy[5] = xy[2]  # a duplicate: the lower index wins
+    grid = _kernels.Grid(xy, (h, w), 4.0)
+    out = []
+    for top in (_kernels._KEY_TOP, 1):  # the Python source reads it when called
+        monkeypatch.setattr(_kernels, "_KEY_TOP", top)
+        out.append(np.empty(h * w, np.int32))
+        _kernels.nearest_labels.py_func(
+            xy, h, w, grid.head, grid.nxt, grid.size, grid.gw, grid.gh, out[-1]
+        )
+    for labels in out:
+        np.testing.assert_array_equal(labels.reshape(h, w), brute_force_labels(xy, (h, w)))

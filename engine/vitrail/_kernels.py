@@ -1554,6 +1554,10 @@ def relocation_pairs(best_of_cell, by_cost, cost, gain, loser_ptr, loser_idx, ta
     return count
 
 
+#: Above every key of :func:`nearest_labels` (its keys stay below 2^62).
+_KEY_TOP = 1 << 62
+
+
 @_pjit
 def nearest_labels(xy, height, width, head, nxt, gsize, gw, gh, out):
     """Exact discrete Voronoi labels: per pixel the nearest site, ties to the lowest index.
@@ -1567,8 +1571,25 @@ def nearest_labels(xy, height, width, head, nxt, gsize, gw, gh, out):
     """
     half = 0.5 * gsize
     r = half * math.sqrt(2.0)
+    # Squared distance and index in one int64 key, where every key fits (a million sites on
+    # a picture under a million pixels a side do): one branch-free minimum per candidate;
+    # else the comparisons one by one.
+    shift = 1
+    while (1 << shift) <= xy.shape[0]:
+        shift += 1
+    mask = (1 << shift) - 1
+    top = _KEY_TOP
+    far = 0
+    for k in range(xy.shape[0]):
+        ex = max(abs(xy[k, 0]), abs(xy[k, 0] - width + 1))
+        ey = max(abs(xy[k, 1]), abs(xy[k, 1] - height + 1))
+        far = max(far, ex, ey)
+    keys = far < 1 << 24 and 2 * far * far < top >> shift
     for by in _prange(gh):
         cand = np.empty(256, np.int64)
+        kx = np.empty(256, np.int64)
+        ky = np.empty(256, np.int64)
+        dy2 = np.empty(256, np.int64)
         for bx in range(gw):
             cx = bx * gsize + half - 0.5
             cy = by * gsize + half - 0.5
@@ -1602,6 +1623,24 @@ def nearest_labels(xy, height, width, head, nxt, gsize, gw, gh, out):
                 if m >= 0:
                     break
                 cand = np.empty(2 * cand.shape[0], np.int64)
+            if keys:  # the least key d2 * 2^shift + k: the nearest, then the lowest index
+                if kx.shape[0] < m:
+                    kx = np.empty(cand.shape[0], np.int64)
+                    ky = np.empty(cand.shape[0], np.int64)
+                    dy2 = np.empty(cand.shape[0], np.int64)
+                for i in range(m):
+                    kx[i] = xy[cand[i], 0]
+                    ky[i] = xy[cand[i], 1]
+                for y in range(by * gsize, min((by + 1) * gsize, height)):
+                    for i in range(m):
+                        dy2[i] = (ky[i] - y) * (ky[i] - y)
+                    for x in range(bx * gsize, min((bx + 1) * gsize, width)):
+                        bk = top
+                        for i in range(m):
+                            ex = kx[i] - x
+                            bk = min(bk, ((ex * ex + dy2[i]) << shift) | cand[i])
+                        out[y * width + x] = bk & mask
+                continue
             # Candidates by index, so the first of equal distances is the lowest index.
             cand[:m].sort()
             for y in range(by * gsize, min((by + 1) * gsize, height)):

@@ -80,8 +80,9 @@ def compiled_labels(xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """Exact labels with the tie rule by :func:`vitrail._kernels.nearest_labels`."""
     h, w = shape
     xy = np.ascontiguousarray(xy, np.int64)
-    # Buckets of about half the site spacing: a handful of candidates per pixel.
-    grid = _kernels.Grid(xy, (h, w), 0.5 * np.sqrt(h * w / len(xy)))
+    # Buckets of about the site spacing: some ten candidates per pixel, each a branch-free
+    # step, and few buckets to set up (half the spacing was slower).
+    grid = _kernels.Grid(xy, (h, w), np.sqrt(h * w / len(xy)))
     out = np.empty(h * w, np.int32)
     _kernels.nearest_labels(xy, h, w, grid.head, grid.nxt, grid.size, grid.gw, grid.gh, out)
     return out.reshape(h, w)
