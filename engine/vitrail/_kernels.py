@@ -1155,32 +1155,53 @@ def estimate_moves(labels, width, color, wt, colors32, into_src, into_own):
     """
     height = labels.shape[0] // width
     channels = color.shape[1]
-    for p in range(labels.shape[0]):
-        y = p // width
-        x = p - y * width
-        own = labels[p]
-        e_own = np.float32(-1.0)
-        for j in range(8):
-            sx = x - _DX[j]
-            sy = y - _DY[j]
-            if sx < 0 or sx >= width or sy < 0 or sy >= height:
-                continue
-            src = labels[sy * width + sx]
-            if src == own:
-                continue
-            if e_own < 0:
-                e_own = np.float32(0.0)
-                for ch in range(channels):
-                    d = color[p, ch] - colors32[own, ch]
-                    e_own += d * d
-                e_own = wt[p] * e_own
-            e_src = np.float32(0.0)
-            for ch in range(channels):
-                d = color[p, ch] - colors32[src, ch]
-                e_src += d * d
-            delta = wt[p] * e_src - e_own
-            into_src[src, j] += np.float64(delta)
-            into_own[own, j] += np.float64(delta)
+    step = np.empty(8, np.int64)  # p - d for the moves d, inside the picture
+    for j in range(8):
+        step[j] = -(_DY[j] * width + _DX[j])
+    for y in range(height):
+        inner_y = 0 < y < height - 1
+        for x in range(width):
+            p = y * width + x
+            own = labels[p]
+            inner = inner_y and 0 < x < width - 1
+            if inner:  # a pixel whose 3x3 window is its own cell's adds nothing
+                a = p - width
+                b = p + width
+                if (
+                    labels[p - 1] == own and labels[p + 1] == own and labels[a] == own
+                    and labels[b] == own and labels[a - 1] == own and labels[a + 1] == own
+                    and labels[b - 1] == own and labels[b + 1] == own
+                ):  # fmt: skip
+                    continue
+            e_own = wt[p] * _error32(color, p, colors32, own, channels)
+            last = -1
+            delta = np.float32(0.0)
+            for j in range(8):
+                if inner:
+                    src = labels[p + step[j]]
+                else:
+                    sx = x - _DX[j]
+                    sy = y - _DY[j]
+                    if sx < 0 or sx >= width or sy < 0 or sy >= height:
+                        continue
+                    src = labels[sy * width + sx]
+                if src == own:
+                    continue
+                if src != last:  # the same cell as the last neighbour: the same change
+                    delta = wt[p] * _error32(color, p, colors32, src, channels) - e_own
+                    last = src
+                into_src[src, j] += np.float64(delta)
+                into_own[own, j] += np.float64(delta)
+
+
+@_jit
+def _error32(color, p, colors32, k, channels):
+    """The float32 squared distance from pixel ``p``'s colour to cell ``k``'s."""
+    e = np.float32(0.0)
+    for ch in range(channels):
+        d = color[p, ch] - colors32[k, ch]
+        e += d * d
+    return e
 
 
 @_jit
