@@ -222,7 +222,8 @@ def global_step(
         return backend.global_step(state, iterations, tolerance, report, steadiness)
     n = len(state.xy)
     shape = state.labels.shape
-    best_xy, best_e = state.xy.copy(), state.energy
+    start = state
+    best, best_e = state, state.energy
     previous = best_e
     done = 0
     for it in range(iterations):
@@ -238,12 +239,15 @@ def global_step(
         done = it + 1
         energy = state.energy
         if energy < best_e:
-            best_xy, best_e = state.xy.copy(), energy
+            best, best_e = state, energy
         if previous <= 0 or (previous - energy) / previous < tolerance:
             break
         previous = energy
     report("global step", 1.0)
-    return State(state.ref, best_xy, backend.labels(best_xy, shape), state.rule), done
+    if best is not start and getattr(backend, "exact_ties_always", False):
+        return best, done  # its labels are exact already, and nothing else holds it
+    xy = best.xy.copy()
+    return State(state.ref, xy, backend.labels(xy, shape), state.rule), done
 
 
 # --- local step (4.3) --------------------------------------------------------------------

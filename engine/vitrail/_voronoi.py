@@ -53,6 +53,8 @@ class CpuBackend:
     """
 
     name = "cpu"
+    #: Labels with ``exact_ties`` False are the exact ones (the global step keeps them).
+    exact_ties_always = True
 
     def labels(self, xy: np.ndarray, shape: tuple[int, int], exact_ties: bool = True) -> np.ndarray:
         h, w = shape
