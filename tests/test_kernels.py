@@ -365,3 +365,19 @@ def test_labels_where_keys_would_not_fit(monkeypatch):
         )
     for labels in out:
         np.testing.assert_array_equal(labels.reshape(h, w), brute_force_labels(xy, (h, w)))
+
+
+@needs_numba
+@pytest.mark.parametrize("interval", [7, 3])
+def test_compiled_square_of_the_touching_graph_is_scipys(monkeypatch, interval):
+    # The groups' graph: a cell's neighbours, theirs, and itself if it has any (a
+    # duplicate site owns no pixel: its row stays empty).
+    xy = hex_lattice_sites((90, 110), interval=interval, jitter=0.5, seed=3)
+    xy = np.concatenate([xy, xy[:1]])
+    labels = compiled_labels(xy, (90, 110))
+    fast = opt.Grouping(labels, len(xy)).square
+    assert fast.has_sorted_indices
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    slow = opt.Grouping(labels, len(xy)).square
+    np.testing.assert_array_equal(fast.toarray(), slow.toarray())
+    assert fast[len(xy) - 1].nnz == 0 and fast[0, 0]

@@ -178,6 +178,8 @@ __all__ = [
     "nearest_labels",
     "cell_sums",
     "estimate_moves",
+    "halve",
+    "square_of_table",
     "lead_blend",
     "second_nearest",
     "insertion_sums",
@@ -1763,3 +1765,58 @@ def halve(a, out):
                     + np.float64(a[2 * y + 1, 2 * x + 1, c])
                 )
                 out[y, x, c] = np.float32(s / 4.0)
+
+
+@_jit
+def square_of_table(table, count):
+    """The square of the graph of touching cells, where every pair is in the table of
+    :func:`label_neighbours` (``count[i]`` neighbours of cell i in ``table[i]``), as the
+    CSR (ptr (N+1,), sorted indices) of ``(a @ a + a) > 0``: a cell's neighbours, theirs,
+    and itself if it has any (:class:`vitrail._optimize.Grouping`)."""
+    n = table.shape[0]
+    mark = np.full(n, -1, np.int64)
+    ptr = np.zeros(n + 1, np.int64)
+    for i in range(n):
+        c = 0
+        if count[i] > 0:
+            mark[i] = i
+            c = 1
+        for a in range(count[i]):
+            u = table[i, a]
+            if mark[u] != i:
+                mark[u] = i
+                c += 1
+            for b in range(count[u]):
+                v = table[u, b]
+                if mark[v] != i:
+                    mark[v] = i
+                    c += 1
+        ptr[i + 1] = ptr[i] + c
+    nbrs = np.empty(ptr[n], np.int64)
+    mark[:] = -1
+    for i in range(n):
+        c = ptr[i]
+        if count[i] > 0:
+            mark[i] = i
+            nbrs[c] = i
+            c += 1
+        for a in range(count[i]):
+            u = table[i, a]
+            if mark[u] != i:
+                mark[u] = i
+                nbrs[c] = u
+                c += 1
+            for b in range(count[u]):
+                v = table[u, b]
+                if mark[v] != i:
+                    mark[v] = i
+                    nbrs[c] = v
+                    c += 1
+        for a in range(ptr[i] + 1, c):  # insertion sort: a row holds some twenty
+            v = nbrs[a]
+            b = a - 1
+            while b >= ptr[i] and nbrs[b] > v:
+                nbrs[b + 1] = nbrs[b]
+                b -= 1
+            nbrs[b + 1] = v
+    return ptr, nbrs

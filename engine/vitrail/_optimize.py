@@ -265,7 +265,12 @@ class Grouping:
     def __init__(self, labels: np.ndarray, n: int) -> None:
         from scipy import sparse  # on first use: a still's import stays light
 
-        codes = _touching(labels, n)
+        found = _neighbour_table(labels, n) if _kernels.AVAILABLE else None
+        if found is not None and len(found[2]) == 0:  # every pair in the table
+            ptr, nbrs = _kernels.square_of_table(found[0], found[1])
+            self.square = sparse.csr_matrix((np.ones(len(nbrs), bool), nbrs, ptr), (n, n))
+            return
+        codes = _touching(labels, n, found)
         u, v = codes // n, codes % n
         ones = np.ones(2 * len(codes), np.int8)
         a = sparse.csr_matrix((ones, (np.r_[u, v], np.r_[v, u])), shape=(n, n))
@@ -305,19 +310,29 @@ class Grouping:
         return groups
 
 
-def _touching(labels: np.ndarray, n: int) -> np.ndarray:
+def _neighbour_table(labels: np.ndarray, n: int):
+    """:func:`vitrail._kernels.label_neighbours` of ``labels``: (table (N, 16), count (N,),
+    extra pairs (E, 2)), or None where the extra pairs overflowed."""
+    h, w = labels.shape
+    table = np.empty((n, 16), np.int64)
+    count = np.zeros(n, np.int64)
+    extra = np.empty((4 * n + 64, 2), np.int64)
+    m = _kernels.label_neighbours(labels.reshape(-1), w, table, count, extra)
+    return None if m < 0 else (table, count, extra[:m])
+
+
+def _touching(labels: np.ndarray, n: int, found=None) -> np.ndarray:
     """Sorted codes ``a * n + b`` (a < b) of the pairs of cells that touch: a pixel of one
-    beside or below a pixel of the other."""
+    beside or below a pixel of the other.  ``found``: :func:`_neighbour_table`'s, if
+    already called."""
     if _kernels.AVAILABLE:
-        h, w = labels.shape
-        table = np.empty((n, 16), np.int64)
-        count = np.zeros(n, np.int64)
-        extra = np.empty((4 * n + 64, 2), np.int64)
-        m = _kernels.label_neighbours(labels.reshape(-1), w, table, count, extra)
-        if m >= 0:
+        if found is None:
+            found = _neighbour_table(labels, n)
+        if found is not None:
+            table, count, extra = found
             rows = np.repeat(np.arange(n), np.minimum(count, 16))
             cols = table[np.arange(16)[None, :] < count[:, None]]
-            u, v = np.r_[rows, extra[:m, 0]], np.r_[cols, extra[:m, 1]]
+            u, v = np.r_[rows, extra[:, 0]], np.r_[cols, extra[:, 1]]
             return np.unique(np.minimum(u, v) * n + np.maximum(u, v))
     u = np.r_[labels[:, :-1].ravel(), labels[:-1, :].ravel()].astype(np.int64)
     v = np.r_[labels[:, 1:].ravel(), labels[1:, :].ravel()].astype(np.int64)
