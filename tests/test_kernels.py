@@ -381,3 +381,31 @@ def test_compiled_square_of_the_touching_graph_is_scipys(monkeypatch, interval):
     slow = opt.Grouping(labels, len(xy)).square
     np.testing.assert_array_equal(fast.toarray(), slow.toarray())
     assert fast[len(xy) - 1].nnz == 0 and fast[0, 0]
+
+
+@needs_numba
+@pytest.mark.parametrize("shape", [(1, 1, 3), (1, 6, 1), (5, 1, 3), (41, 57, 3), (30, 2, 4)])
+def test_sobel_magnitude_is_scipys_bit_for_bit(monkeypatch, shape):
+    # The detail map's Sobel magnitude: scipy's float64 passes, each rounded to float32,
+    # whatever the values (tiny, huge, overflowing to inf).
+    from vitrail._detail import detail_density
+
+    rng = np.random.default_rng(shape[1])
+    scale = rng.choice([1e-30, 1e-7, 1.0, 1e7, 3e38], shape)
+    img = (rng.random(shape) * scale * rng.choice([-1, 1], shape)).astype(np.float32)
+    fast = np.zeros(shape[:2], np.float32)
+    _kernels.sobel_magnitude(img, fast)
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    from scipy import ndimage
+
+    slow = np.zeros(shape[:2], np.float32)
+    with np.errstate(over="ignore"):
+        for c in range(shape[2]):
+            for axis in (0, 1):
+                d = ndimage.sobel(np.ascontiguousarray(img[..., c]), axis=axis, mode="nearest")
+                slow += d * d
+    np.testing.assert_array_equal(fast.view(np.uint32), np.sqrt(slow).view(np.uint32))
+    smooth = np.clip(img, 0, 1)
+    numpy_map = detail_density(smooth, 20)
+    monkeypatch.setattr(_kernels, "AVAILABLE", True)
+    np.testing.assert_array_equal(detail_density(smooth, 20), numpy_map)

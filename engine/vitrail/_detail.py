@@ -15,6 +15,8 @@ import math
 
 import numpy as np
 
+from . import _kernels
+
 __all__ = ["detail_density"]
 
 
@@ -25,12 +27,15 @@ def detail_density(color: np.ndarray, cells: int) -> np.ndarray:
 
     h, w, channels = color.shape
     magnitude = np.zeros((h, w), np.float32)
-    for c in range(channels):
-        plane = np.ascontiguousarray(color[:, :, c], np.float32)
-        for axis in (0, 1):
-            d = ndimage.sobel(plane, axis=axis, mode="nearest")
-            magnitude += d * d
-    np.sqrt(magnitude, out=magnitude)
+    if _kernels.AVAILABLE:  # one parallel pass, scipy's numbers
+        _kernels.sobel_magnitude(np.ascontiguousarray(color, np.float32), magnitude)
+    else:
+        for c in range(channels):
+            plane = np.ascontiguousarray(color[:, :, c], np.float32)
+            for axis in (0, 1):
+                d = ndimage.sobel(plane, axis=axis, mode="nearest")
+                magnitude += d * d
+        np.sqrt(magnitude, out=magnitude)
     spacing = math.sqrt(h * w / max(cells, 1))
     sigma = 0.5 * spacing
     # The blur is wide (half a cell), so it runs on blocks of `step` pixels averaged, a

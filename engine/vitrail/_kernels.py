@@ -180,6 +180,7 @@ __all__ = [
     "estimate_moves",
     "halve",
     "square_of_table",
+    "sobel_magnitude",
     "lead_blend",
     "second_nearest",
     "insertion_sums",
@@ -1820,3 +1821,66 @@ def square_of_table(table, count):
                 b -= 1
             nbrs[b + 1] = v
     return ptr, nbrs
+
+
+@_pjit
+def sobel_magnitude(color, out):
+    """Per pixel of ``color`` (H, W, C) float32, into ``out`` (H, W) float32: the root of
+    the sum, over channels then axes 0 and 1, of the squared Sobel derivatives, as
+    :func:`vitrail._detail.detail_density` computes them with scipy (mode ``nearest``):
+    each 1-D pass in float64 with scipy's terms in scipy's order, rounded to float32; the
+    sum in float32.  Rows run in parallel, each from the derivatives of its 3 rows."""
+    h, w, channels = color.shape
+    flat = color.reshape(h, w * channels)
+    n = w * channels
+    for y in _prange(h):
+        ya = max(y - 1, 0)
+        yb = min(y + 1, h - 1)
+        down = np.empty(n, np.float32)  # the derivative along axis 0, on row y
+        across = np.empty((3, n), np.float32)  # along axis 1, on rows y - 1, y, y + 1
+        for i in range(n):
+            down[i] = _derivative(flat[y, i], flat[ya, i], flat[yb, i])
+        _across(flat[ya], across[0], channels)
+        _across(flat[y], across[1], channels)
+        _across(flat[yb], across[2], channels)
+        for x in range(w):
+            xa = max(x - 1, 0) * channels
+            xb = min(x + 1, w - 1) * channels
+            i = x * channels
+            m = np.float32(0.0)
+            for c in range(channels):
+                d = _smoothed(down[i + c], down[xa + c], down[xb + c])
+                m += d * d
+                d = _smoothed(across[1, i + c], across[0, i + c], across[2, i + c])
+                m += d * d
+            out[y, x] = np.sqrt(m)
+
+
+@_jit
+def _across(row, out, channels):
+    """:func:`_derivative` along a row of pixels of ``channels`` values each (``nearest``
+    at the ends)."""
+    n = row.shape[0]
+    last = n - channels
+    for i in range(channels):
+        out[i] = _derivative(row[i], row[i], row[i + channels] if n > channels else row[i])
+    for i in range(channels, last):
+        out[i] = _derivative(row[i], row[i - channels], row[i + channels])
+    for i in range(max(last, channels), n):
+        out[i] = _derivative(row[i], row[i - channels], row[i])
+
+
+@_jit
+def _derivative(centre, before, after):
+    """scipy's correlate1d with [-1, 0, 1] (an antisymmetric filter) at one point."""
+    acc = np.float64(centre) * 0.0
+    acc += (np.float64(before) - np.float64(after)) * -1.0
+    return np.float32(acc)
+
+
+@_jit
+def _smoothed(centre, before, after):
+    """scipy's correlate1d with [1, 2, 1] (a symmetric filter) at one point."""
+    acc = np.float64(centre) * 2.0
+    acc += (np.float64(before) + np.float64(after)) * 1.0
+    return np.float32(acc)
