@@ -94,7 +94,7 @@ def test_labels_are_the_same_on_one_thread_or_two(step):
 
 @needs_numba
 @pytest.mark.parametrize("rule", ["mean", "paper"])
-@pytest.mark.parametrize("channels, alpha", [(3, False), (1, True)])
+@pytest.mark.parametrize("channels, alpha", [(3, False), (3, True), (1, True)])
 def test_estimate_and_sums_equal_numpy_bit_for_bit(monkeypatch, rule, channels, alpha):
     ref, xy = _random_case(3, 41, 57, 60, channels, alpha)
     labels = compiled_labels(xy, ref.shape)

@@ -1140,7 +1140,22 @@ def cell_sums(labels, wt, wc, q, n, W, S, Q):
         Q[i] = 0.0
         for ch in range(channels):
             S[i, ch] = 0.0
-    for p in range(labels.shape[0]):
+    m = labels.shape[0]
+    if channels == 3:  # a run of one cell's pixels adds in registers: the same sums
+        p = 0
+        while p < m:
+            k = labels[p]
+            w_, q_, s0, s1, s2 = W[k], Q[k], S[k, 0], S[k, 1], S[k, 2]
+            while p < m and labels[p] == k:
+                w_ += wt[p]
+                q_ += q[p]
+                s0 += wc[0, p]
+                s1 += wc[1, p]
+                s2 += wc[2, p]
+                p += 1
+            W[k], Q[k], S[k, 0], S[k, 1], S[k, 2] = w_, q_, s0, s1, s2
+        return
+    for p in range(m):
         k = labels[p]
         W[k] += wt[p]
         Q[k] += q[p]
