@@ -180,10 +180,12 @@ def _estimate_moves(state: State) -> np.ndarray:
 
 
 def _outside_moves_barred(dE: np.ndarray, xy: np.ndarray, w: int, h: int) -> np.ndarray:
-    """dE with moves that leave the image set to infinity."""
-    tx = xy[:, 0:1] + MOVES[None, :, 0]
-    ty = xy[:, 1:2] + MOVES[None, :, 1]
-    dE[(tx < 0) | (tx >= w) | (ty < 0) | (ty >= h)] = np.inf
+    """dE with moves that leave the image set to infinity (sites on its edge only)."""
+    x, y = xy[:, 0], xy[:, 1]
+    edge = np.flatnonzero((x <= 0) | (x >= w - 1) | (y <= 0) | (y >= h - 1))
+    tx = xy[edge, 0:1] + MOVES[None, :, 0]
+    ty = xy[edge, 1:2] + MOVES[None, :, 1]
+    dE[edge] = np.where((tx < 0) | (tx >= w) | (ty < 0) | (ty >= h), np.inf, dE[edge])
     return dE
 
 
@@ -225,11 +227,12 @@ def global_step(
     start = state
     best, best_e = state, state.energy
     previous = best_e
+    tie = tie_tolerance(state.ref, n)
     done = 0
     for it in range(iterations):
         report("global step", it / max(iterations, 1))
         dE = _estimate_moves(state)
-        j, gain = best_moves(dE, tie_tolerance(state.ref, n))
+        j, gain = best_moves(dE, tie)
         move = gain < -global_min_gain(previous, n, steadiness)
         if not move.any():
             break
