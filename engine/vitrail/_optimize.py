@@ -1032,12 +1032,15 @@ def _coarse_to_fine(color, alpha, params, backend, report: Reporter, density) ->
     if density is not None:
         density = _halve(density_map(density, color.shape[:2]))
     xy = initial_sites(small, small_params, density)
-    coarse = generate_from(
+    # The halved run's sites and figures only: no pattern of its own (_finish's sums).
+    coarse, coarse_history = _steps(
         small, _halve(alpha), xy, small_params, backend, report, relocation=params.relocation
     )
+    coarse_xy = coarse.xy
+    del coarse  # its reference and labels go before the full-size ones come
     h, w = color.shape[:2]
     xy = np.stack(
-        [np.minimum(coarse.xy[:, 0] * 2 + 1, w - 1), np.minimum(coarse.xy[:, 1] * 2 + 1, h - 1)],
+        [np.minimum(coarse_xy[:, 0] * 2 + 1, w - 1), np.minimum(coarse_xy[:, 1] * 2 + 1, h - 1)],
         axis=1,
     )
     ref = Reference.from_image(color, alpha)
@@ -1046,21 +1049,21 @@ def _coarse_to_fine(color, alpha, params, backend, report: Reporter, density) ->
     # global step ran on the halved one only); the halved run's own are under "coarse".
     history = {
         "cells": len(xy),
-        "coarse": coarse.history,
+        "coarse": coarse_history,
         "initial": state.energy,
         "global": state.energy,
         "global_iterations": 0,
-        "time_initial": coarse.history["time_initial"],
-        "time_global": coarse.history["time_global"],
-        "time_relocation": coarse.history.get("time_relocation", 0.0),
-        "relocation": coarse.history.get("relocation", []),
+        "time_initial": coarse_history["time_initial"],
+        "time_global": coarse_history["time_global"],
+        "time_relocation": coarse_history.get("time_relocation", 0.0),
+        "relocation": coarse_history.get("relocation", []),
     }
 
     def full_size(stage, fraction):  # its own stage, so a progress bar never runs back
         report("full-size local step", fraction)
 
     state = _local(state, params, backend, Reporter(full_size), history)
-    return _finish(state, coarse.ids.copy(), params, history, alpha)
+    return _finish(state, np.arange(len(xy), dtype=np.int64), params, history, alpha)
 
 
 def generate_from(
@@ -1083,6 +1086,16 @@ def generate_from(
     are steadied (``steadiness``, see :func:`local_step`) so that they agree more; they
     are not relocated (a site that jumps across the picture would flicker).
     """
+    state, history = _steps(color, alpha, xy, params, backend, report, steadiness, relocation)
+    if ids is None:
+        ids = np.arange(len(state.xy), dtype=np.int64)
+    return _finish(state, np.array(ids, np.int64), params, history, alpha)
+
+
+def _steps(
+    color, alpha, xy, params, backend, report: Reporter, steadiness=0.0, relocation: int = 0
+) -> tuple[State, dict]:
+    """:func:`generate_from`'s steps: the state they end in, and their record."""
     ref = Reference.from_image(color, alpha)
     shape = ref.shape
     rule = params.color_rule
@@ -1108,9 +1121,7 @@ def generate_from(
     state = _local(state, first, backend, report, history, steadiness)
     if relocation > 0:
         state = _relocation(state, params, backend, report, history, relocation)
-    if ids is None:
-        ids = np.arange(len(state.xy), dtype=np.int64)
-    return _finish(state, np.array(ids, np.int64), params, history, alpha)
+    return state, history
 
 
 def _local(
