@@ -409,3 +409,21 @@ def test_sobel_magnitude_is_scipys_bit_for_bit(monkeypatch, shape):
     numpy_map = detail_density(smooth, 20)
     monkeypatch.setattr(_kernels, "AVAILABLE", True)
     np.testing.assert_array_equal(detail_density(smooth, 20), numpy_map)
+
+
+@needs_numba
+def test_estimate_is_the_same_in_any_number_of_groups():
+    # The moves are shared out in groups (a group per thread); each sum still adds its
+    # pixels in order, so the estimate does not depend on the groups.
+    ref, xy = _random_case(4, 47, 61, 90)
+    state = opt.State(ref, xy, compiled_labels(xy, ref.shape), "mean")
+    out = []
+    for groups, kernel in ((1, _kernels.estimate_moves), (2, _kernels.estimate_moves.py_func),
+                           (3, _kernels.estimate_moves), (8, _kernels.estimate_moves)):  # fmt: skip
+        into = np.zeros((8, len(xy))), np.zeros((8, len(xy)))
+        kernel(state.labels.reshape(-1), ref.shape[1], ref.color, ref.w,
+               state.colors.astype(np.float32), *into, groups)  # fmt: skip
+        out.append(into[0] + into[1])
+    for dE in out[1:]:
+        np.testing.assert_array_equal(dE, out[0])
+    assert np.count_nonzero(out[0]) > 100

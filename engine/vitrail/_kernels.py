@@ -1163,53 +1163,55 @@ def cell_sums(labels, wt, wc, q, n, W, S, Q):
             S[k, ch] += wc[ch, p]
 
 
-@_jit
-def estimate_moves(labels, width, color, wt, colors32, into_src, into_own):
+@_pjit
+def estimate_moves(labels, width, color, wt, colors32, into_src, into_own, groups):
     """The global step's 3x3 estimate (vitrail._optimize._estimate_moves), compiled.
 
-    ``into_src`` and ``into_own`` (N, 8) get the changes summed per joining cell and per
-    left cell, in float64 over float32 terms in pixel order, as the numpy code's two
-    bincounts do; their sum is dE.
+    ``into_src`` and ``into_own`` (8, N) get the changes summed per move and joining
+    cell, and per move and left cell, in float64 over float32 terms in pixel order, as
+    the numpy code's two bincounts do; their sum is dE (transposed).  First, on all
+    threads by rows, which of each pixel's 8 neighbours lie in another cell; then the 8
+    moves in ``groups`` groups, a group per thread, each adding its moves' sums over all
+    the pixels in order: so the sums are the same for any ``groups``.
     """
     height = labels.shape[0] // width
     channels = color.shape[1]
-    step = np.empty(8, np.int64)  # p - d for the moves d, inside the picture
-    for j in range(8):
-        step[j] = -(_DY[j] * width + _DX[j])
-    for y in range(height):
-        inner_y = 0 < y < height - 1
+    other = np.empty(labels.shape[0], np.uint8)  # bit j: p - d_j is in another cell
+    for y in _prange(height):
         for x in range(width):
             p = y * width + x
             own = labels[p]
-            inner = inner_y and 0 < x < width - 1
-            if inner:  # a pixel whose 3x3 window is its own cell's adds nothing
-                a = p - width
-                b = p + width
-                if (
-                    labels[p - 1] == own and labels[p + 1] == own and labels[a] == own
-                    and labels[b] == own and labels[a - 1] == own and labels[a + 1] == own
-                    and labels[b - 1] == own and labels[b + 1] == own
-                ):  # fmt: skip
-                    continue
+            m = 0
+            for j in range(8):
+                sx = x - _DX[j]
+                sy = y - _DY[j]
+                if 0 <= sx < width and 0 <= sy < height and labels[sy * width + sx] != own:
+                    m |= 1 << j
+            other[p] = m
+    step = np.empty(8, np.int64)  # p - d_j
+    for j in range(8):
+        step[j] = -(_DY[j] * width + _DX[j])
+    per = (8 + groups - 1) // groups
+    for g in _prange(groups):
+        j0 = min(g * per, 8)
+        j1 = min(j0 + per, 8)
+        bits = ((1 << j1) - 1) ^ ((1 << j0) - 1)
+        for p in range(labels.shape[0]):
+            m = other[p] & bits
+            if m == 0:
+                continue
+            own = labels[p]
             e_own = wt[p] * _error32(color, p, colors32, own, channels)
             last = -1
             delta = np.float32(0.0)
-            for j in range(8):
-                if inner:
+            for j in range(j0, j1):
+                if m & (1 << j):
                     src = labels[p + step[j]]
-                else:
-                    sx = x - _DX[j]
-                    sy = y - _DY[j]
-                    if sx < 0 or sx >= width or sy < 0 or sy >= height:
-                        continue
-                    src = labels[sy * width + sx]
-                if src == own:
-                    continue
-                if src != last:  # the same cell as the last neighbour: the same change
-                    delta = wt[p] * _error32(color, p, colors32, src, channels) - e_own
-                    last = src
-                into_src[src, j] += np.float64(delta)
-                into_own[own, j] += np.float64(delta)
+                    if src != last:  # the same cell as the last neighbour: the same change
+                        delta = wt[p] * _error32(color, p, colors32, src, channels) - e_own
+                        last = src
+                    into_src[j, src] += np.float64(delta)
+                    into_own[j, own] += np.float64(delta)
 
 
 @_jit

@@ -150,13 +150,13 @@ def _estimate_moves(state: State) -> np.ndarray:
     ref, labels, xy = state.ref, state.labels, state.xy
     h, w = labels.shape
     n = len(xy)
-    if _kernels.AVAILABLE:
-        into_src, into_own = np.zeros((n, 8)), np.zeros((n, 8))
+    if _kernels.AVAILABLE:  # the moves in groups on all threads, each sum in pixel order
+        into_src, into_own = np.zeros((8, n)), np.zeros((8, n))
         _kernels.estimate_moves(
             labels.reshape(-1), w, ref.color, ref.w, state.colors.astype(np.float32),
-            into_src, into_own,
+            into_src, into_own, min(_kernels.threads(), 8),
         )  # fmt: skip
-        return _outside_moves_barred(into_src + into_own, xy, w, h)
+        return _outside_moves_barred(np.ascontiguousarray((into_src + into_own).T), xy, w, h)
     # Only boundary pixels have a differently labelled pixel in their 3x3 window.  An
     # estimate needs no float64: float32 halves the memory traffic of this scan.
     pix = np.flatnonzero(_boundary(labels))
