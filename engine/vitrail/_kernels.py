@@ -1,9 +1,10 @@
 """Compiled inner loops (numba), where a pixel-by-pixel loop beats numpy.
 
-They serve five modules: :mod:`vitrail._voronoi` (``nearest_labels``),
+They serve six modules: :mod:`vitrail._voronoi` (``nearest_labels``),
 :mod:`vitrail._energy` (``cell_sums``, ``reference_sums``), :mod:`vitrail._optimize`
 (``local_sweep``, ``evaluate_sites``, ``walk_group``, ``estimate_moves``,
-``greedy_colouring``, ``cell_boxes``, ``label_neighbours``),
+``greedy_colouring``, ``cell_boxes``, ``label_neighbours``, ``square_of_table``,
+``halve``), :mod:`vitrail._detail` (``sobel_magnitude``),
 :mod:`vitrail._relocate`
 (``second_nearest``, ``insertion_sums``, ``cell_candidates``, ``relocation_pairs``,
 ``pixel_errors``) and
