@@ -94,7 +94,7 @@ def test_labels_are_the_same_on_one_thread_or_two(step):
 
 @needs_numba
 @pytest.mark.parametrize("rule", ["mean", "paper"])
-@pytest.mark.parametrize("channels, alpha", [(3, False), (1, True)])
+@pytest.mark.parametrize("channels, alpha", [(3, False), (3, True), (1, True)])
 def test_estimate_and_sums_equal_numpy_bit_for_bit(monkeypatch, rule, channels, alpha):
     ref, xy = _random_case(3, 41, 57, 60, channels, alpha)
     labels = compiled_labels(xy, ref.shape)
@@ -396,3 +396,99 @@ def test_touching_cells_past_a_table_row(monkeypatch):
     slow = opt._touching(labels, 42)
     np.testing.assert_array_equal(fast, slow)
     assert len(fast) == 40 + 39 + 40  # the top cell's, the row's, the bottom cell's
+
+
+@needs_numba
+@pytest.mark.parametrize("shape", [(9, 14, 3), (10, 7, 1), (5, 6, 4), (11, 13)])
+def test_halve_equals_numpy_bit_for_bit(monkeypatch, shape):
+    # A last odd row or column is dropped; four float32 added in float64 are exact, so
+    # the compiled means are numpy's, bit for bit.
+    rng = np.random.default_rng(len(shape))
+    a = (rng.random(shape) * rng.choice([1e-30, 1.0, 1e30], shape)).astype(np.float32)
+    fast = opt._halve(a)
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    slow = opt._halve(a)
+    assert fast.dtype == slow.dtype == np.float32 and fast.shape == slow.shape
+    np.testing.assert_array_equal(fast.view(np.uint32), slow.view(np.uint32))
+
+
+@needs_numba
+def test_labels_where_keys_would_not_fit(monkeypatch):
+    # Distance and index in one int64 key, unless a key could overflow (a picture of
+    # millions of pixels a side): then the comparisons one by one, the same labels.
+    rng = np.random.default_rng(5)
+    h, w = 23, 31
+    xy = np.concatenate([rng.integers(0, [w, h], (40, 2)), [[0, 0], [w - 1, h - 1]]])
+    xy[5] = xy[2]  # a duplicate: the lower index wins
+    grid = _kernels.Grid(xy, (h, w), 4.0)
+    out = []
+    for top in (_kernels._KEY_TOP, 1):  # the Python source reads it when called
+        monkeypatch.setattr(_kernels, "_KEY_TOP", top)
+        out.append(np.empty(h * w, np.int32))
+        _kernels.nearest_labels.py_func(
+            xy, h, w, grid.head, grid.nxt, grid.size, grid.gw, grid.gh, out[-1]
+        )
+    for labels in out:
+        np.testing.assert_array_equal(labels.reshape(h, w), brute_force_labels(xy, (h, w)))
+
+
+@needs_numba
+@pytest.mark.parametrize("interval", [7, 3])
+def test_compiled_square_of_the_touching_graph_is_scipys(monkeypatch, interval):
+    # The groups' graph: a cell's neighbours, theirs, and itself if it has any (a
+    # duplicate site owns no pixel: its row stays empty).
+    xy = hex_lattice_sites((90, 110), interval=interval, jitter=0.5, seed=3)
+    xy = np.concatenate([xy, xy[:1]])
+    labels = compiled_labels(xy, (90, 110))
+    fast = opt.Grouping(labels, len(xy)).square
+    assert fast.has_sorted_indices
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    slow = opt.Grouping(labels, len(xy)).square
+    np.testing.assert_array_equal(fast.toarray(), slow.toarray())
+    assert fast[len(xy) - 1].nnz == 0 and fast[0, 0]
+
+
+@needs_numba
+@pytest.mark.parametrize("shape", [(1, 1, 3), (1, 6, 1), (5, 1, 3), (41, 57, 3), (30, 2, 4)])
+def test_sobel_magnitude_is_scipys_bit_for_bit(monkeypatch, shape):
+    # The detail map's Sobel magnitude: scipy's float64 passes, each rounded to float32,
+    # whatever the values (tiny, huge, overflowing to inf).
+    from vitrail._detail import detail_density
+
+    rng = np.random.default_rng(shape[1])
+    scale = rng.choice([1e-30, 1e-7, 1.0, 1e7, 3e38], shape)
+    img = (rng.random(shape) * scale * rng.choice([-1, 1], shape)).astype(np.float32)
+    fast = np.zeros(shape[:2], np.float32)
+    _kernels.sobel_magnitude(img, fast)
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    from scipy import ndimage
+
+    slow = np.zeros(shape[:2], np.float32)
+    with np.errstate(over="ignore"):
+        for c in range(shape[2]):
+            for axis in (0, 1):
+                d = ndimage.sobel(np.ascontiguousarray(img[..., c]), axis=axis, mode="nearest")
+                slow += d * d
+    np.testing.assert_array_equal(fast.view(np.uint32), np.sqrt(slow).view(np.uint32))
+    smooth = np.clip(img, 0, 1)
+    numpy_map = detail_density(smooth, 20)
+    monkeypatch.setattr(_kernels, "AVAILABLE", True)
+    np.testing.assert_array_equal(detail_density(smooth, 20), numpy_map)
+
+
+@needs_numba
+def test_estimate_is_the_same_in_any_number_of_groups():
+    # The moves are shared out in groups (a group per thread); each sum still adds its
+    # pixels in order, so the estimate does not depend on the groups.
+    ref, xy = _random_case(4, 47, 61, 90)
+    state = opt.State(ref, xy, compiled_labels(xy, ref.shape), "mean")
+    out = []
+    for groups, kernel in ((1, _kernels.estimate_moves), (2, _kernels.estimate_moves.py_func),
+                           (3, _kernels.estimate_moves), (8, _kernels.estimate_moves)):  # fmt: skip
+        into = np.zeros((8, len(xy))), np.zeros((8, len(xy)))
+        kernel(state.labels.reshape(-1), ref.shape[1], ref.color, ref.w,
+               state.colors.astype(np.float32), *into, groups)  # fmt: skip
+        out.append(into[0] + into[1])
+    for dE in out[1:]:
+        np.testing.assert_array_equal(dE, out[0])
+    assert np.count_nonzero(out[0]) > 100

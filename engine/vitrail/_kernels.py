@@ -1,14 +1,15 @@
 """Compiled inner loops (numba), where a pixel-by-pixel loop beats numpy.
 
-They serve five modules: :mod:`vitrail._voronoi` (``nearest_labels``),
+They serve nine modules: :mod:`vitrail._voronoi` (``nearest_labels``),
 :mod:`vitrail._energy` (``cell_sums``, ``reference_sums``), :mod:`vitrail._optimize`
 (``local_sweep``, ``evaluate_sites``, ``walk_group``, ``estimate_moves``,
-``greedy_colouring``, ``cell_boxes``, ``label_neighbours``),
+``greedy_colouring``, ``cell_boxes``, ``label_neighbours``, ``square_of_table``,
+``halve``), :mod:`vitrail._detail` (``sobel_magnitude``),
 :mod:`vitrail._relocate`
 (``relocation_pairs`` and, at the end, ``cell_reach``, ``race_candidates``,
 ``deletion_slots``, ``deletion_sums``, ``insertion_sums_in``, ``insertion_sums_parallel``,
-``keep_pairs``, which replace ``second_nearest``, ``insertion_sums``, ``cell_candidates``
-and ``pixel_errors``, no longer called) and
+``keep_pairs``), the renderer's :mod:`vitrail._raster`, :mod:`vitrail._diagram` and
+:mod:`vitrail._render` (``scan_edges``, ``clip_polygons``, ``shade_spans``) and
 :mod:`vitrail._lead` (``lead_blend``).  Each of those keeps its numpy code and asks
 :data:`AVAILABLE` which to run.  They stay in one module rather than beside the modules
 they serve, on purpose:
@@ -180,13 +181,13 @@ __all__ = [
     "nearest_labels",
     "cell_sums",
     "estimate_moves",
+    "halve",
+    "square_of_table",
+    "sobel_magnitude",
     "lead_blend",
     "scan_edges",
     "clip_polygons",
     "shade_spans",
-    "second_nearest",
-    "insertion_sums",
-    "cell_candidates",
     "relocation_pairs",
     "cell_reach",
     "race_candidates",
@@ -197,7 +198,6 @@ __all__ = [
     "keep_pairs",
     "reference_sums",
     "cell_boxes",
-    "pixel_errors",
     "label_neighbours",
 ]
 
@@ -1165,7 +1165,22 @@ def cell_sums(labels, wt, wc, q, n, W, S, Q):
         Q[i] = 0.0
         for ch in range(channels):
             S[i, ch] = 0.0
-    for p in range(labels.shape[0]):
+    m = labels.shape[0]
+    if channels == 3:  # a run of one cell's pixels adds in registers: the same sums
+        p = 0
+        while p < m:
+            k = labels[p]
+            w_, q_, s0, s1, s2 = W[k], Q[k], S[k, 0], S[k, 1], S[k, 2]
+            while p < m and labels[p] == k:
+                w_ += wt[p]
+                q_ += q[p]
+                s0 += wc[0, p]
+                s1 += wc[1, p]
+                s2 += wc[2, p]
+                p += 1
+            W[k], Q[k], S[k, 0], S[k, 1], S[k, 2] = w_, q_, s0, s1, s2
+        return
+    for p in range(m):
         k = labels[p]
         W[k] += wt[p]
         Q[k] += q[p]
@@ -1173,42 +1188,65 @@ def cell_sums(labels, wt, wc, q, n, W, S, Q):
             S[k, ch] += wc[ch, p]
 
 
-@_jit
-def estimate_moves(labels, width, color, wt, colors32, into_src, into_own):
+@_pjit
+def estimate_moves(labels, width, color, wt, colors32, into_src, into_own, groups):
     """The global step's 3x3 estimate (vitrail._optimize._estimate_moves), compiled.
 
-    ``into_src`` and ``into_own`` (N, 8) get the changes summed per joining cell and per
-    left cell, in float64 over float32 terms in pixel order, as the numpy code's two
-    bincounts do; their sum is dE.
+    ``into_src`` and ``into_own`` (8, N) get the changes summed per move and joining
+    cell, and per move and left cell, in float64 over float32 terms in pixel order, as
+    the numpy code's two bincounts do; their sum is dE (transposed).  First, on all
+    threads by rows, which of each pixel's 8 neighbours lie in another cell; then the 8
+    moves in ``groups`` groups, a group per thread, each adding its moves' sums over all
+    the pixels in order: so the sums are the same for any ``groups``.
     """
     height = labels.shape[0] // width
     channels = color.shape[1]
-    for p in range(labels.shape[0]):
-        y = p // width
-        x = p - y * width
-        own = labels[p]
-        e_own = np.float32(-1.0)
-        for j in range(8):
-            sx = x - _DX[j]
-            sy = y - _DY[j]
-            if sx < 0 or sx >= width or sy < 0 or sy >= height:
+    other = np.empty(labels.shape[0], np.uint8)  # bit j: p - d_j is in another cell
+    for y in _prange(height):
+        for x in range(width):
+            p = y * width + x
+            own = labels[p]
+            m = 0
+            for j in range(8):
+                sx = x - _DX[j]
+                sy = y - _DY[j]
+                if 0 <= sx < width and 0 <= sy < height and labels[sy * width + sx] != own:
+                    m |= 1 << j
+            other[p] = m
+    step = np.empty(8, np.int64)  # p - d_j
+    for j in range(8):
+        step[j] = -(_DY[j] * width + _DX[j])
+    per = (8 + groups - 1) // groups
+    for g in _prange(groups):
+        j0 = min(g * per, 8)
+        j1 = min(j0 + per, 8)
+        bits = ((1 << j1) - 1) ^ ((1 << j0) - 1)
+        for p in range(labels.shape[0]):
+            m = other[p] & bits
+            if m == 0:
                 continue
-            src = labels[sy * width + sx]
-            if src == own:
-                continue
-            if e_own < 0:
-                e_own = np.float32(0.0)
-                for ch in range(channels):
-                    d = color[p, ch] - colors32[own, ch]
-                    e_own += d * d
-                e_own = wt[p] * e_own
-            e_src = np.float32(0.0)
-            for ch in range(channels):
-                d = color[p, ch] - colors32[src, ch]
-                e_src += d * d
-            delta = wt[p] * e_src - e_own
-            into_src[src, j] += np.float64(delta)
-            into_own[own, j] += np.float64(delta)
+            own = labels[p]
+            e_own = wt[p] * _error32(color, p, colors32, own, channels)
+            last = -1
+            delta = np.float32(0.0)
+            for j in range(j0, j1):
+                if m & (1 << j):
+                    src = labels[p + step[j]]
+                    if src != last:  # the same cell as the last neighbour: the same change
+                        delta = wt[p] * _error32(color, p, colors32, src, channels) - e_own
+                        last = src
+                    into_src[j, src] += np.float64(delta)
+                    into_own[j, own] += np.float64(delta)
+
+
+@_jit
+def _error32(color, p, colors32, k, channels):
+    """The float32 squared distance from pixel ``p``'s colour to cell ``k``'s."""
+    e = np.float32(0.0)
+    for ch in range(channels):
+        d = color[p, ch] - colors32[k, ch]
+        e += d * d
+    return e
 
 
 @_jit
@@ -1355,110 +1393,6 @@ def shade_spans(first, count, a, b, glass):
                 v = a[k, ch] + b[k, ch] * x
                 glass[p, ch] = min(max(v, zero), one)
             p += 1
-
-
-@_jit
-def second_nearest(labels, width, xy, table, slot, d2):
-    """For every pixel, the slot (in its site's row of ``table``, -1 padded) of its nearest
-    other site, by squared distance then lower index, and that squared distance: the
-    relocation's deletion costs (:mod:`vitrail._relocate`)."""
-    for p in range(labels.shape[0]):
-        own = labels[p]
-        px = p % width
-        py = p // width
-        best = -1
-        best_d = 0
-        best_j = 0
-        for k in range(table.shape[1]):
-            j = table[own, k]
-            if j < 0:
-                continue
-            dx = px - xy[j, 0]
-            dy = py - xy[j, 1]
-            d = dx * dx + dy * dy
-            if best < 0 or d < best_d or (d == best_d and j < best_j):
-                best, best_d, best_j = k, d, j
-        slot[p] = best
-        d2[p] = best_d
-
-
-@_jit
-def insertion_sums(points, index, ox, oy, labels, width, height, xy, wt, wc, q, new_w, new_s,
-                   new_q, pair_cell, pair_w, pair_s, pair_q, pair_count):  # fmt: skip
-    """The sums of the pixels a site inserted at each of ``points`` would take (nearer than
-    their own site, or as near with a lower ``index``), in all and per cell they come from:
-    the relocation's insertions (:mod:`vitrail._relocate`).  Pixels are visited in the
-    order of the offsets ``(ox, oy)``, as the numpy code adds them.  A candidate that
-    takes from more cells than ``pair_cell`` has columns gets ``pair_count`` -1."""
-    channels = wc.shape[0]
-    cap = pair_cell.shape[1]
-    for m in range(points.shape[0]):
-        px = points[m, 0]
-        py = points[m, 1]
-        count = 0
-        for k in range(ox.shape[0]):
-            qx = px + ox[k]
-            qy = py + oy[k]
-            if qx < 0 or qx >= width or qy < 0 or qy >= height:
-                continue
-            p = qy * width + qx
-            own = labels[p]
-            dx = qx - xy[own, 0]
-            dy = qy - xy[own, 1]
-            d_old = dx * dx + dy * dy
-            d_new = ox[k] * ox[k] + oy[k] * oy[k]
-            if not (d_new < d_old or (d_new == d_old and index[m] < own)):
-                continue
-            new_w[m] += wt[p]
-            new_q[m] += q[p]
-            for c in range(channels):
-                new_s[m, c] += wc[c, p]
-            if count < 0:
-                continue
-            slot = -1
-            for j in range(count):
-                if pair_cell[m, j] == own:
-                    slot = j
-                    break
-            if slot < 0:
-                if count == cap:
-                    count = -1
-                    continue
-                slot = count
-                pair_cell[m, slot] = own
-                count += 1
-            pair_w[m, slot] += wt[p]
-            pair_q[m, slot] += q[p]
-            for c in range(channels):
-                pair_s[m, slot, c] += wc[c, p]
-        pair_count[m] = count
-
-
-@_jit
-def cell_candidates(labels, err, race, chosen, best, best_at, centre):
-    """One pass over the pixels for the relocation's candidates: in each ``chosen`` cell
-    the first pixel of largest ``err``, the ``err``-weighted sums of x and y with the total
-    (``centre`` columns), and per ``race`` row the first pixel of smallest race value."""
-    width = err.shape[1]
-    samples = race.shape[0]
-    for y in range(err.shape[0]):
-        for x in range(width):
-            k = labels[y, x]
-            if not chosen[k]:
-                continue
-            e = err[y, x]
-            p = y * width + x
-            if best_at[k, 0] < 0 or e > best[k, 0]:
-                best[k, 0] = e
-                best_at[k, 0] = p
-            centre[k, 0] += e * x
-            centre[k, 1] += e * y
-            centre[k, 2] += e
-            for r in range(samples):
-                v = race[r, y, x]
-                if best_at[k, 1 + r] < 0 or v < best[k, 1 + r]:
-                    best[k, 1 + r] = v
-                    best_at[k, 1 + r] = p
 
 
 @_jit
@@ -1671,6 +1605,10 @@ def relocation_pairs(best_of_cell, by_cost, cost, gain, loser_ptr, loser_idx, ta
     return count
 
 
+#: Above every key of :func:`nearest_labels` (its keys stay below 2^62).
+_KEY_TOP = 1 << 62
+
+
 @_pjit
 def nearest_labels(xy, height, width, head, nxt, gsize, gw, gh, out):
     """Exact discrete Voronoi labels: per pixel the nearest site, ties to the lowest index.
@@ -1684,8 +1622,25 @@ def nearest_labels(xy, height, width, head, nxt, gsize, gw, gh, out):
     """
     half = 0.5 * gsize
     r = half * math.sqrt(2.0)
+    # Squared distance and index in one int64 key, where every key fits (a million sites on
+    # a picture under a million pixels a side do): one branch-free minimum per candidate;
+    # else the comparisons one by one.
+    shift = 1
+    while (1 << shift) <= xy.shape[0]:
+        shift += 1
+    mask = (1 << shift) - 1
+    top = _KEY_TOP
+    far = 0
+    for k in range(xy.shape[0]):
+        ex = max(abs(xy[k, 0]), abs(xy[k, 0] - width + 1))
+        ey = max(abs(xy[k, 1]), abs(xy[k, 1] - height + 1))
+        far = max(far, ex, ey)
+    keys = far < 1 << 24 and 2 * far * far < top >> shift
     for by in _prange(gh):
         cand = np.empty(256, np.int64)
+        kx = np.empty(256, np.int64)
+        ky = np.empty(256, np.int64)
+        dy2 = np.empty(256, np.int64)
         for bx in range(gw):
             cx = bx * gsize + half - 0.5
             cy = by * gsize + half - 0.5
@@ -1719,6 +1674,24 @@ def nearest_labels(xy, height, width, head, nxt, gsize, gw, gh, out):
                 if m >= 0:
                     break
                 cand = np.empty(2 * cand.shape[0], np.int64)
+            if keys:  # the least key d2 * 2^shift + k: the nearest, then the lowest index
+                if kx.shape[0] < m:
+                    kx = np.empty(cand.shape[0], np.int64)
+                    ky = np.empty(cand.shape[0], np.int64)
+                    dy2 = np.empty(cand.shape[0], np.int64)
+                for i in range(m):
+                    kx[i] = xy[cand[i], 0]
+                    ky[i] = xy[cand[i], 1]
+                for y in range(by * gsize, min((by + 1) * gsize, height)):
+                    for i in range(m):
+                        dy2[i] = (ky[i] - y) * (ky[i] - y)
+                    for x in range(bx * gsize, min((bx + 1) * gsize, width)):
+                        bk = top
+                        for i in range(m):
+                            ex = kx[i] - x
+                            bk = min(bk, ((ex * ex + dy2[i]) << shift) | cand[i])
+                        out[y * width + x] = bk & mask
+                continue
             # Candidates by index, so the first of equal distances is the lowest index.
             cand[:m].sort()
             for y in range(by * gsize, min((by + 1) * gsize, height)):
@@ -1785,22 +1758,6 @@ def cell_boxes(labels, xy, out):
             out[i, 3] = xy[i, 0] + 1
 
 
-@_pjit
-def pixel_errors(labels, color, wt, colors, err):
-    """Per pixel ``p`` of cell ``k``: ``wt[p]`` times the squared distance, summed over the
-    channels in order, in float64, from ``color[p]`` to ``colors[k]`` (the relocation's
-    candidates, :func:`vitrail._relocate._candidates`); pixels run in parallel."""
-    channels = color.shape[1]
-    for p in _prange(labels.shape[0]):
-        k = labels[p]
-        d = np.float64(color[p, 0]) - colors[k, 0]
-        acc = d * d
-        for c in range(1, channels):
-            d = np.float64(color[p, c]) - colors[k, c]
-            acc += d * d
-        err[p] = wt[p] * acc
-
-
 # --- relocation ---
 #
 # The relocation round's passes (:func:`vitrail._relocate.plan_round`), each the numpy code
@@ -1852,10 +1809,11 @@ def cell_reach(labels, xy, reach, boxes):
 
 @_jit
 def race_candidates(labels, color, wt, colors, race, chosen, best, best_at, centre):
-    """:func:`pixel_errors` and :func:`cell_candidates` in one pass, over the ``chosen``
-    cells' pixels only, with ``race`` (S, H, W) the exponential draws: a pixel's race value
-    is its draw over its error squared (over 0: infinity, or NaN for a draw of 0, as numpy
-    divides)."""
+    """Each pixel's error (its weight times its squared distance to its cell's colour) and
+    the candidate cells' best pixels, in one pass over the ``chosen`` cells' pixels only
+    (:func:`vitrail._relocate._cell_candidates_numpy`), with ``race`` (S, H, W) the
+    exponential draws: a pixel's race value is its draw over its error squared (over 0:
+    infinity, or NaN for a draw of 0, as numpy divides)."""
     height = labels.shape[0]
     width = labels.shape[1]
     channels = color.shape[1]
@@ -1894,7 +1852,7 @@ def race_candidates(labels, color, wt, colors, race, chosen, best, best_at, cent
 
 @_pjit
 def deletion_slots(labels, xy, table, boxes, slot, d2):
-    """:func:`second_nearest`, cell by cell within each cell's box (cells run in parallel;
+    """Cell by cell within each cell's box (cells run in parallel;
     each writes its own pixels only): per pixel the slot, in its cell's row of ``table``,
     of its nearest other site (squared distance, then the lower index) and that squared
     distance; -1 and 0 for a cell without neighbours."""
@@ -2092,3 +2050,142 @@ def keep_pairs(sites, cost, gain, table, receives, loser_ptr, loser_idx, used, k
         kept += 1
         predicted += change
     return kept, predicted
+
+
+# --- global step and set-up --------------------------------------------------------------
+
+
+@_pjit
+def halve(a, out):
+    """2x2 box mean of ``a`` (H, W, C) float32 into ``out`` (H // 2, W // 2, C) float32, as
+    :func:`vitrail._optimize._halve` (four float32 added in float64 are exact, so any
+    order; then / 4, rounded to float32); rows run in parallel."""
+    h, w, channels = out.shape
+    for y in _prange(h):
+        for x in range(w):
+            for c in range(channels):
+                s = (
+                    np.float64(a[2 * y, 2 * x, c])
+                    + np.float64(a[2 * y, 2 * x + 1, c])
+                    + np.float64(a[2 * y + 1, 2 * x, c])
+                    + np.float64(a[2 * y + 1, 2 * x + 1, c])
+                )
+                out[y, x, c] = np.float32(s / 4.0)
+
+
+@_jit
+def square_of_table(table, count):
+    """The square of the graph of touching cells, where every pair is in the table of
+    :func:`label_neighbours` (``count[i]`` neighbours of cell i in ``table[i]``), as the
+    CSR (ptr (N+1,), sorted indices) of ``(a @ a + a) > 0``: a cell's neighbours, theirs,
+    and itself if it has any (:class:`vitrail._optimize.Grouping`)."""
+    n = table.shape[0]
+    mark = np.full(n, -1, np.int64)
+    ptr = np.zeros(n + 1, np.int64)
+    for i in range(n):
+        c = 0
+        if count[i] > 0:
+            mark[i] = i
+            c = 1
+        for a in range(count[i]):
+            u = table[i, a]
+            if mark[u] != i:
+                mark[u] = i
+                c += 1
+            for b in range(count[u]):
+                v = table[u, b]
+                if mark[v] != i:
+                    mark[v] = i
+                    c += 1
+        ptr[i + 1] = ptr[i] + c
+    nbrs = np.empty(ptr[n], np.int64)
+    mark[:] = -1
+    for i in range(n):
+        c = ptr[i]
+        if count[i] > 0:
+            mark[i] = i
+            nbrs[c] = i
+            c += 1
+        for a in range(count[i]):
+            u = table[i, a]
+            if mark[u] != i:
+                mark[u] = i
+                nbrs[c] = u
+                c += 1
+            for b in range(count[u]):
+                v = table[u, b]
+                if mark[v] != i:
+                    mark[v] = i
+                    nbrs[c] = v
+                    c += 1
+        for a in range(ptr[i] + 1, c):  # insertion sort: a row holds some twenty
+            v = nbrs[a]
+            b = a - 1
+            while b >= ptr[i] and nbrs[b] > v:
+                nbrs[b + 1] = nbrs[b]
+                b -= 1
+            nbrs[b + 1] = v
+    return ptr, nbrs
+
+
+@_pjit
+def sobel_magnitude(color, out):
+    """Per pixel of ``color`` (H, W, C) float32, into ``out`` (H, W) float32: the root of
+    the sum, over channels then axes 0 and 1, of the squared Sobel derivatives, as
+    :func:`vitrail._detail.detail_density` computes them with scipy (mode ``nearest``):
+    each 1-D pass in float64 with scipy's terms in scipy's order, rounded to float32; the
+    sum in float32.  Rows run in parallel, each from the derivatives of its 3 rows."""
+    h, w, channels = color.shape
+    flat = color.reshape(h, w * channels)
+    n = w * channels
+    for y in _prange(h):
+        ya = max(y - 1, 0)
+        yb = min(y + 1, h - 1)
+        down = np.empty(n, np.float32)  # the derivative along axis 0, on row y
+        across = np.empty((3, n), np.float32)  # along axis 1, on rows y - 1, y, y + 1
+        for i in range(n):
+            down[i] = _derivative(flat[y, i], flat[ya, i], flat[yb, i])
+        _across(flat[ya], across[0], channels)
+        _across(flat[y], across[1], channels)
+        _across(flat[yb], across[2], channels)
+        for x in range(w):
+            xa = max(x - 1, 0) * channels
+            xb = min(x + 1, w - 1) * channels
+            i = x * channels
+            m = np.float32(0.0)
+            for c in range(channels):
+                d = _smoothed(down[i + c], down[xa + c], down[xb + c])
+                m += d * d
+                d = _smoothed(across[1, i + c], across[0, i + c], across[2, i + c])
+                m += d * d
+            out[y, x] = np.sqrt(m)
+
+
+@_jit
+def _across(row, out, channels):
+    """:func:`_derivative` along a row of pixels of ``channels`` values each (``nearest``
+    at the ends)."""
+    n = row.shape[0]
+    last = n - channels
+    for i in range(channels):
+        out[i] = _derivative(row[i], row[i], row[i + channels] if n > channels else row[i])
+    for i in range(channels, last):
+        out[i] = _derivative(row[i], row[i - channels], row[i + channels])
+    for i in range(max(last, channels), n):
+        out[i] = _derivative(row[i], row[i - channels], row[i])
+
+
+@_jit
+def _derivative(centre, before, after):
+    """scipy's correlate1d with [-1, 0, 1] (an antisymmetric filter) at one point."""
+    acc = np.float64(centre) * 0.0
+    acc += (np.float64(before) - np.float64(after)) * -1.0
+    return np.float32(acc)
+
+
+@_jit
+def _smoothed(centre, before, after):
+    """scipy's correlate1d with [1, 2, 1] (a symmetric filter) at one point."""
+    acc = np.float64(centre) * 2.0
+    acc += (np.float64(before) + np.float64(after)) * 1.0
+    return np.float32(acc)

@@ -150,13 +150,13 @@ def _estimate_moves(state: State) -> np.ndarray:
     ref, labels, xy = state.ref, state.labels, state.xy
     h, w = labels.shape
     n = len(xy)
-    if _kernels.AVAILABLE:
-        into_src, into_own = np.zeros((n, 8)), np.zeros((n, 8))
+    if _kernels.AVAILABLE:  # the moves in groups on all threads, each sum in pixel order
+        into_src, into_own = np.zeros((8, n)), np.zeros((8, n))
         _kernels.estimate_moves(
             labels.reshape(-1), w, ref.color, ref.w, state.colors.astype(np.float32),
-            into_src, into_own,
+            into_src, into_own, min(_kernels.threads(), 8),
         )  # fmt: skip
-        return _outside_moves_barred(into_src + into_own, xy, w, h)
+        return _outside_moves_barred(np.ascontiguousarray((into_src + into_own).T), xy, w, h)
     # Only boundary pixels have a differently labelled pixel in their 3x3 window.  An
     # estimate needs no float64: float32 halves the memory traffic of this scan.
     pix = np.flatnonzero(_boundary(labels))
@@ -180,10 +180,12 @@ def _estimate_moves(state: State) -> np.ndarray:
 
 
 def _outside_moves_barred(dE: np.ndarray, xy: np.ndarray, w: int, h: int) -> np.ndarray:
-    """dE with moves that leave the image set to infinity."""
-    tx = xy[:, 0:1] + MOVES[None, :, 0]
-    ty = xy[:, 1:2] + MOVES[None, :, 1]
-    dE[(tx < 0) | (tx >= w) | (ty < 0) | (ty >= h)] = np.inf
+    """dE with moves that leave the image set to infinity (sites on its edge only)."""
+    x, y = xy[:, 0], xy[:, 1]
+    edge = np.flatnonzero((x <= 0) | (x >= w - 1) | (y <= 0) | (y >= h - 1))
+    tx = xy[edge, 0:1] + MOVES[None, :, 0]
+    ty = xy[edge, 1:2] + MOVES[None, :, 1]
+    dE[edge] = np.where((tx < 0) | (tx >= w) | (ty < 0) | (ty >= h), np.inf, dE[edge])
     return dE
 
 
@@ -222,13 +224,15 @@ def global_step(
         return backend.global_step(state, iterations, tolerance, report, steadiness)
     n = len(state.xy)
     shape = state.labels.shape
-    best_xy, best_e = state.xy.copy(), state.energy
+    start = state
+    best, best_e = state, state.energy
     previous = best_e
+    tie = tie_tolerance(state.ref, n)
     done = 0
     for it in range(iterations):
         report("global step", it / max(iterations, 1))
         dE = _estimate_moves(state)
-        j, gain = best_moves(dE, tie_tolerance(state.ref, n))
+        j, gain = best_moves(dE, tie)
         move = gain < -global_min_gain(previous, n, steadiness)
         if not move.any():
             break
@@ -238,12 +242,15 @@ def global_step(
         done = it + 1
         energy = state.energy
         if energy < best_e:
-            best_xy, best_e = state.xy.copy(), energy
+            best, best_e = state, energy
         if previous <= 0 or (previous - energy) / previous < tolerance:
             break
         previous = energy
     report("global step", 1.0)
-    return State(state.ref, best_xy, backend.labels(best_xy, shape), state.rule), done
+    if best is not start and getattr(backend, "exact_ties_always", False):
+        return best, done  # its labels are exact already, and nothing else holds it
+    xy = best.xy.copy()
+    return State(state.ref, xy, backend.labels(xy, shape), state.rule), done
 
 
 # --- local step (4.3) --------------------------------------------------------------------
@@ -261,7 +268,12 @@ class Grouping:
     def __init__(self, labels: np.ndarray, n: int) -> None:
         from scipy import sparse  # on first use: a still's import stays light
 
-        codes = _touching(labels, n)
+        found = _neighbour_table(labels, n) if _kernels.AVAILABLE else None
+        if found is not None and len(found[2]) == 0:  # every pair in the table
+            ptr, nbrs = _kernels.square_of_table(found[0], found[1])
+            self.square = sparse.csr_matrix((np.ones(len(nbrs), bool), nbrs, ptr), (n, n))
+            return
+        codes = _touching(labels, n, found)
         u, v = codes // n, codes % n
         ones = np.ones(2 * len(codes), np.int8)
         a = sparse.csr_matrix((ones, (np.r_[u, v], np.r_[v, u])), shape=(n, n))
@@ -301,19 +313,29 @@ class Grouping:
         return groups
 
 
-def _touching(labels: np.ndarray, n: int) -> np.ndarray:
+def _neighbour_table(labels: np.ndarray, n: int):
+    """:func:`vitrail._kernels.label_neighbours` of ``labels``: (table (N, 16), count (N,),
+    extra pairs (E, 2)), or None where the extra pairs overflowed."""
+    h, w = labels.shape
+    table = np.empty((n, 16), np.int64)
+    count = np.zeros(n, np.int64)
+    extra = np.empty((4 * n + 64, 2), np.int64)
+    m = _kernels.label_neighbours(labels.reshape(-1), w, table, count, extra)
+    return None if m < 0 else (table, count, extra[:m])
+
+
+def _touching(labels: np.ndarray, n: int, found=None) -> np.ndarray:
     """Sorted codes ``a * n + b`` (a < b) of the pairs of cells that touch: a pixel of one
-    beside or below a pixel of the other."""
+    beside or below a pixel of the other.  ``found``: :func:`_neighbour_table`'s, if
+    already called."""
     if _kernels.AVAILABLE:
-        h, w = labels.shape
-        table = np.empty((n, 16), np.int64)
-        count = np.zeros(n, np.int64)
-        extra = np.empty((4 * n + 64, 2), np.int64)
-        m = _kernels.label_neighbours(labels.reshape(-1), w, table, count, extra)
-        if m >= 0:
+        if found is None:
+            found = _neighbour_table(labels, n)
+        if found is not None:
+            table, count, extra = found
             rows = np.repeat(np.arange(n), np.minimum(count, 16))
             cols = table[np.arange(16)[None, :] < count[:, None]]
-            u, v = np.r_[rows, extra[:m, 0]], np.r_[cols, extra[:m, 1]]
+            u, v = np.r_[rows, extra[:, 0]], np.r_[cols, extra[:, 1]]
             return np.unique(np.minimum(u, v) * n + np.maximum(u, v))
     u = np.r_[labels[:, :-1].ravel(), labels[:-1, :].ravel()].astype(np.int64)
     v = np.r_[labels[:, 1:].ravel(), labels[1:, :].ravel()].astype(np.int64)
@@ -991,6 +1013,11 @@ def _halve(a: np.ndarray | None) -> np.ndarray | None:
     if a is None:
         return None
     h, w = a.shape[0] // 2, a.shape[1] // 2
+    if _kernels.AVAILABLE:  # one parallel pass, the same float32 means
+        full = np.ascontiguousarray(a, np.float32)
+        out = np.empty((h, w, *full.shape[2:]), np.float32)
+        _kernels.halve(full.reshape(*full.shape[:2], -1), out.reshape(h, w, -1))
+        return out
     b = np.asarray(a[: 2 * h, : 2 * w], np.float32)
     halved = b.reshape(h, 2, w, 2, *b.shape[2:]).mean(axis=(1, 3), dtype=np.float64)
     return halved.astype(np.float32)
@@ -1005,12 +1032,15 @@ def _coarse_to_fine(color, alpha, params, backend, report: Reporter, density) ->
     if density is not None:
         density = _halve(density_map(density, color.shape[:2]))
     xy = initial_sites(small, small_params, density)
-    coarse = generate_from(
+    # The halved run's sites and figures only: no pattern of its own (_finish's sums).
+    coarse, coarse_history = _steps(
         small, _halve(alpha), xy, small_params, backend, report, relocation=params.relocation
     )
+    coarse_xy = coarse.xy
+    del coarse  # its reference and labels go before the full-size ones come
     h, w = color.shape[:2]
     xy = np.stack(
-        [np.minimum(coarse.xy[:, 0] * 2 + 1, w - 1), np.minimum(coarse.xy[:, 1] * 2 + 1, h - 1)],
+        [np.minimum(coarse_xy[:, 0] * 2 + 1, w - 1), np.minimum(coarse_xy[:, 1] * 2 + 1, h - 1)],
         axis=1,
     )
     ref = Reference.from_image(color, alpha)
@@ -1019,21 +1049,21 @@ def _coarse_to_fine(color, alpha, params, backend, report: Reporter, density) ->
     # global step ran on the halved one only); the halved run's own are under "coarse".
     history = {
         "cells": len(xy),
-        "coarse": coarse.history,
+        "coarse": coarse_history,
         "initial": state.energy,
         "global": state.energy,
         "global_iterations": 0,
-        "time_initial": coarse.history["time_initial"],
-        "time_global": coarse.history["time_global"],
-        "time_relocation": coarse.history.get("time_relocation", 0.0),
-        "relocation": coarse.history.get("relocation", []),
+        "time_initial": coarse_history["time_initial"],
+        "time_global": coarse_history["time_global"],
+        "time_relocation": coarse_history.get("time_relocation", 0.0),
+        "relocation": coarse_history.get("relocation", []),
     }
 
     def full_size(stage, fraction):  # its own stage, so a progress bar never runs back
         report("full-size local step", fraction)
 
     state = _local(state, params, backend, Reporter(full_size), history)
-    return _finish(state, coarse.ids.copy(), params, history, alpha)
+    return _finish(state, np.arange(len(xy), dtype=np.int64), params, history, alpha)
 
 
 def generate_from(
@@ -1056,6 +1086,16 @@ def generate_from(
     are steadied (``steadiness``, see :func:`local_step`) so that they agree more; they
     are not relocated (a site that jumps across the picture would flicker).
     """
+    state, history = _steps(color, alpha, xy, params, backend, report, steadiness, relocation)
+    if ids is None:
+        ids = np.arange(len(state.xy), dtype=np.int64)
+    return _finish(state, np.array(ids, np.int64), params, history, alpha)
+
+
+def _steps(
+    color, alpha, xy, params, backend, report: Reporter, steadiness=0.0, relocation: int = 0
+) -> tuple[State, dict]:
+    """:func:`generate_from`'s steps: the state they end in, and their record."""
     ref = Reference.from_image(color, alpha)
     shape = ref.shape
     rule = params.color_rule
@@ -1081,9 +1121,7 @@ def generate_from(
     state = _local(state, first, backend, report, history, steadiness)
     if relocation > 0:
         state = _relocation(state, params, backend, report, history, relocation)
-    if ids is None:
-        ids = np.arange(len(state.xy), dtype=np.int64)
-    return _finish(state, np.array(ids, np.int64), params, history, alpha)
+    return state, history
 
 
 def _local(

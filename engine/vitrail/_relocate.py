@@ -190,7 +190,8 @@ def _candidates(state, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray
 
 
 def _cell_candidates_numpy(labels, err, race, chosen, best_at, centre) -> None:
-    """:func:`vitrail._kernels.cell_candidates` in numpy (the first pixel wins ties)."""
+    """The candidates of :func:`vitrail._kernels.race_candidates` in numpy (the first
+    pixel wins ties)."""
     lab = labels.reshape(-1)
     pix = np.nonzero(chosen[lab])[0]
     cell = lab[pix]
