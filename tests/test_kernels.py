@@ -370,6 +370,164 @@ def test_compiled_clipping_gives_the_numpy_polygons(seed):
         np.testing.assert_array_equal(x, y)
 
 
+# --- the renderer's compiled passes against their numpy code ------------------------------
+
+
+def _both(fn, *args):
+    """``fn(*args)`` with the compiled kernels, then with the numpy code."""
+    compiled = fn(*args)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(_kernels, "AVAILABLE", False)
+        numpy_ = fn(*args)
+    return compiled, numpy_
+
+
+def _assert_same(a, b):
+    """Bit-for-bit equality of arrays, None, and tuples or dataclasses of them."""
+    import dataclasses
+
+    if dataclasses.is_dataclass(a):
+        a = [getattr(a, f.name) for f in dataclasses.fields(a)]
+        b = [getattr(b, f.name) for f in dataclasses.fields(b)]
+    if isinstance(a, tuple | list):
+        assert len(a) == len(b)
+        for x, y in zip(a, b, strict=True):
+            _assert_same(x, y)
+    elif a is None or b is None:
+        assert a is None and b is None
+    elif isinstance(a, np.ndarray):
+        assert a.dtype == b.dtype and a.shape == b.shape
+        np.testing.assert_array_equal(a, b)
+    else:
+        assert a == b
+
+
+def _render_case(kind, seed, channels=3, alpha=False):
+    """A pattern whose diagram has what the kernels must get right: random sites, a
+    lattice (cocircular sites, zero-length edges), a ring (a cell of 20 corners), a line
+    (strips), and few sites (every pair clipped)."""
+    rng = np.random.default_rng(seed)
+    h, w = 45, 70
+    if kind == "random":
+        flat = rng.choice(h * w, size=160, replace=False)
+        xy = np.stack([flat % w, flat // w], axis=1)
+    elif kind == "lattice":
+        gx, gy = np.meshgrid(np.arange(2, w, 6), np.arange(1, h, 6))
+        xy = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    elif kind == "ring":
+        angle = np.arange(20) * (2 * np.pi / 20) + rng.random()
+        ring = np.stack([35 + 18 * np.cos(angle), 22 + 18 * np.sin(angle)], axis=1)
+        xy = np.unique(np.vstack([[[35, 22]], np.round(ring)]).astype(np.int64), axis=0)
+    elif kind == "line":
+        xy = np.stack([np.arange(3, w, 7), np.full(len(range(3, w, 7)), 20)], axis=1)
+    else:  # few
+        flat = rng.choice(h * w, size=9, replace=False)
+        xy = np.stack([flat % w, flat // w], axis=1)
+    n = len(xy)
+    ids = np.sort(rng.choice(10 * n, size=n, replace=False))
+    colors = rng.random((n, channels)).astype(np.float32)
+    a = rng.random(n).astype(np.float32) if alpha else None
+    return vitrail.Pattern((h, w), ids, xy.astype(np.int64), colors, a, vitrail.Params(seed=seed))
+
+
+_KINDS = ["random", "lattice", "ring", "line", "few"]
+
+
+@needs_numba
+@pytest.mark.parametrize("n", [*range(1, 20), 31, 64, 65, 100, 127, 128])
+def test_compiled_sums_add_as_numpy_does(n):
+    # numpy's float sum along a row is pairwise (8 partial sums from 8 values on): the
+    # kernels that must give its very results add in its order.
+    rng = np.random.default_rng(n)
+    a = rng.standard_normal((300, n)) * 10.0 ** rng.integers(-6, 7, (300, n))
+    expect = a.sum(axis=1)
+    got = np.array([_kernels._numpy_sum(row, n) for row in a])
+    np.testing.assert_array_equal(got, expect)
+
+
+@needs_numba
+@pytest.mark.parametrize("kind", _KINDS)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_compiled_diagram_gives_the_numpy_diagram(kind, seed):
+    # The candidates (nearest first), the cells clipped and merged, and the edge lines at
+    # two scales, compiled and in numpy: the same arrays.
+    from vitrail._diagram import _candidates, edge_lines, voronoi_diagram
+
+    pattern = _render_case(kind, seed)
+    sites = pattern.centres
+    if seed == 2:
+        sites = sites + np.random.default_rng(seed).random(sites.shape) * 0.9
+    _assert_same(*_both(_candidates, sites))
+    d, other = _both(voronoi_diagram, sites, pattern.shape)
+    _assert_same(d, other)
+    for scale in (1.0, 2.5):
+        v = d.vertices * scale
+        _assert_same(*_both(edge_lines, v, d.counts))
+
+
+@needs_numba
+@pytest.mark.parametrize("kind", _KINDS)
+@pytest.mark.parametrize("seed", [0, 1, 2, 7])
+def test_compiled_corner_noise_gives_the_numpy_noise(kind, seed):
+    from vitrail._diagram import voronoi_diagram
+    from vitrail._render import _corner_noise
+
+    pattern = _render_case(kind, seed)
+    d = voronoi_diagram(pattern.centres, pattern.shape)
+    fast, slow = _both(_corner_noise, d, pattern.ids, seed * 1000003)
+    _assert_same(fast, slow)
+    assert np.all(np.abs(fast) <= 1)
+
+
+@needs_numba
+@pytest.mark.parametrize("kind", _KINDS)
+@pytest.mark.parametrize("scale", [1.0, 2.5, 0.7])
+@pytest.mark.parametrize("channels", [1, 3])
+def test_compiled_spans_and_runs_give_the_numpy_ones(kind, scale, channels):
+    # The spans (sorted, their seam pixels, their Gouraud colours or none), the tie pixels
+    # and the pure-glass runs, compiled and in numpy: the same arrays.
+    from vitrail._cells import cell_spans, tie_pixels
+    from vitrail._diagram import voronoi_diagram
+    from vitrail._lead import glass_runs, half_widths
+    from vitrail._raster import Raster
+    from vitrail._render import glass_corners
+
+    pattern = _render_case(kind, int(scale * 10) + channels, channels)
+    d = voronoi_diagram(pattern.centres, pattern.shape)
+    colors = pattern.colors.astype(np.float64)
+    for glass, border in ((0.0, True), (0.1, False)):
+        p = pattern.params.replace(glass_variation=glass, border_lead=border)
+        corner = glass_corners(d, pattern, p, colors)
+        raster = Raster(pattern, d, scale)
+        spans, other = _both(cell_spans, raster, corner)
+        _assert_same(spans, other)
+        _assert_same(*_both(tie_pixels, raster, spans, corner, colors))
+        half = half_widths(d, colors, p, raster.mean_scale)
+        _assert_same(*_both(glass_runs, raster, spans, half))
+
+
+@needs_numba
+@pytest.mark.parametrize("kind", _KINDS)
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("scale", [1.0, 2.5])
+def test_compiled_render_gives_the_numpy_pixels(kind, seed, scale):
+    # Whole mosaics, shaded and flat, grey and RGB, with and without alpha, lead and
+    # border lead: the same float32 pixels, and the same labels.
+    from vitrail._render import render_labels, render_mosaic
+
+    for channels, alpha, lead, border, glass in [
+        (3, False, 2.0, True, 0.08),
+        (1, True, 5.0, False, 0.0),
+        (3, True, 0.0, True, 0.08),
+        (1, False, 2.0, True, 0.3),
+    ]:
+        pattern = _render_case(kind, seed, channels, alpha)
+        p = pattern.params.replace(lead_width=lead, border_lead=border, glass_variation=glass)
+        fast, slow = _both(render_mosaic, pattern, p, scale)
+        _assert_same(fast, slow)
+        _assert_same(*_both(render_labels, pattern, scale))
+
+
 @needs_numba
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_cell_boxes_equal_find_objects(monkeypatch, seed):

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _kernels
 from ._raster import TIE, Raster, scan_convert
 
 __all__ = ["Spans", "Ties", "cell_spans", "tie_pixels"]
@@ -56,6 +57,15 @@ def cell_spans(raster: Raster, corner: np.ndarray | None) -> Spans:
     h_out, w_out = raster.out_shape
     scan = scan_convert(raster.vertices, raster.counts, h_out, corner)
     offset, r0, rows, xl, xr, al, ar = scan
+    if _kernels.AVAILABLE:  # the same steps, row by row (numba)
+        none = np.zeros((0, 1))
+        cell, row, slot, xl, xr, first, count, a, b = _kernels.sort_spans(
+            offset, r0, rows, xl, xr, h_out, w_out, raster.pattern.centres, raster.sx,
+            raster.sy, none if al is None else al, none if ar is None else ar,
+        )  # fmt: skip
+        if corner is None:
+            a = b = None
+        return Spans(cell, row, xl, xr, first, count, slot, a, b, offset, r0, rows)
     n = len(raster.counts)
     cell = np.repeat(np.arange(n), rows)
     slot = np.arange(len(cell))

@@ -173,6 +173,12 @@ def voronoi_diagram(sites: np.ndarray, shape: tuple[int, int]) -> Diagram:
         np.array([BORDER_TOP, BORDER_RIGHT, BORDER_BOTTOM, BORDER_LEFT]), (n, 4)
     ).copy()
     counts = np.full(n, 4, np.int64)
+    if _kernels.AVAILABLE:  # the same steps, cell by cell (numba)
+        vertices, across, counts = _kernels.voronoi_cells(
+            sites, candidates, float(w), float(h), _ON_LINE, _MERGE, _PAD
+        )
+        edges, edge_points = _shared_edges(vertices, across, counts)
+        return Diagram((h, w), sites, vertices, counts, across, edges, edge_points)
     for k in range(candidates.shape[1]):
         rows = np.nonzero(candidates[:, k] >= 0)[0]
         if len(rows) == 0:
@@ -201,6 +207,8 @@ def _candidates(sites: np.ndarray) -> np.ndarray:
         if cand is None:
             cand = _delaunay_neighbours(sites)
     # Nearest first: the polygon shrinks early and later clips touch fewer vertices.
+    if _kernels.AVAILABLE:
+        return _kernels.nearest_first(sites, np.ascontiguousarray(cand, np.int64))
     safe = np.maximum(cand, 0)
     dist = np.hypot(*(sites[safe] - sites[:, None, :]).transpose(2, 0, 1))
     dist[cand < 0] = np.inf
@@ -272,6 +280,14 @@ def edge_lines(vertices: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np
     inside, is ``normal[i, t] . p - offset[i, t]``, in the units of ``vertices`` (the
     renderers pass them in output pixels).  A zero-length edge gets a zero normal.
     """
+    if _kernels.AVAILABLE:
+        inward = np.empty(vertices.shape)
+        offset = np.empty(vertices.shape[:2])
+        _kernels.polygon_lines(
+            np.ascontiguousarray(vertices, np.float64), np.asarray(counts, np.int64), inward,
+            offset,
+        )  # fmt: skip
+        return inward, offset
     _, nxt = polygon_slots(counts, vertices.shape[1])
     e = np.take_along_axis(vertices, nxt[..., None], axis=1) - vertices
     length = np.hypot(e[..., 0], e[..., 1])

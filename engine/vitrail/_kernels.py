@@ -1,6 +1,6 @@
 """Compiled inner loops (numba), where a pixel-by-pixel loop beats numpy.
 
-They serve five modules: :mod:`vitrail._voronoi` (``nearest_labels``),
+They serve :mod:`vitrail._voronoi` (``nearest_labels``),
 :mod:`vitrail._energy` (``cell_sums``, ``reference_sums``), :mod:`vitrail._optimize`
 (``local_sweep``, ``evaluate_sites``, ``walk_group``, ``estimate_moves``,
 ``greedy_colouring``, ``cell_boxes``, ``label_neighbours``),
@@ -8,10 +8,13 @@ They serve five modules: :mod:`vitrail._voronoi` (``nearest_labels``),
 (``relocation_pairs`` and, at the end, ``cell_reach``, ``race_candidates``,
 ``deletion_slots``, ``deletion_sums``, ``insertion_sums_in``, ``insertion_sums_parallel``,
 ``keep_pairs``, which replace ``second_nearest``, ``insertion_sums``, ``cell_candidates``
-and ``pixel_errors``, no longer called) and
-:mod:`vitrail._lead` (``lead_blend``).  Each of those keeps its numpy code and asks
-:data:`AVAILABLE` which to run.  They stay in one module rather than beside the modules
-they serve, on purpose:
+and ``pixel_errors``, no longer called) and the renderer:
+:mod:`vitrail._diagram` (``nearest_first``, ``voronoi_cells``, ``polygon_lines``,
+``clip_polygons``), :mod:`vitrail._raster` (``scan_edges``), :mod:`vitrail._cells`
+(``sort_spans``), :mod:`vitrail._render` (``corner_exponents``, ``corner_weights``,
+``shade_spans``) and :mod:`vitrail._lead` (``inset_runs``, ``lead_spans``).  Each of
+those keeps its numpy code and asks :data:`AVAILABLE` which to run.  They stay in one
+module rather than beside the modules they serve, on purpose:
 
 * one place chooses compiled or numpy (numba present, new enough, ``VITRAIL_NUMBA`` not
   0): the tests switch every kernel off at once with ``monkeypatch.setattr(_kernels,
@@ -180,10 +183,17 @@ __all__ = [
     "nearest_labels",
     "cell_sums",
     "estimate_moves",
-    "lead_blend",
     "scan_edges",
     "clip_polygons",
     "shade_spans",
+    "nearest_first",
+    "voronoi_cells",
+    "polygon_lines",
+    "corner_exponents",
+    "corner_weights",
+    "sort_spans",
+    "inset_runs",
+    "lead_spans",
     "second_nearest",
     "insertion_sums",
     "cell_candidates",
@@ -1229,46 +1239,6 @@ def greedy_colouring(order, ptr, nbrs, color):
 
 
 @_jit
-def lead_blend(start, length, pcell, prow, w_out, counts, nx, ny, cc, half, lead, glass):
-    """Blend the lead into ``glass`` ((pixels, C) float32, in place), piece by piece.
-
-    Piece k covers pixels ``start[k]`` to ``start[k] + length[k]`` of cell ``pcell[k]`` on
-    output row ``prow[k]``.  A pixel's coverage is the largest over the cell's edges of the
-    overlap of its one-pixel box with the band of half-width ``half`` along the edge
-    (normal ``nx, ny``, offset ``cc``), clipped to [0, 1]; in float32 with the very
-    operations of :func:`vitrail._lead.draw_lead`, so both give the same pixels.
-    """
-    channels = glass.shape[1]
-    cap = nx.shape[1]
-    a = np.empty(cap, np.float32)
-    b = np.empty(cap, np.float32)
-    hw = np.empty(cap, np.float32)
-    h = np.float32(0.5)
-    zero = np.float32(0.0)
-    one = np.float32(1.0)
-    for k in range(start.shape[0]):
-        ce = pcell[k]
-        m = counts[ce]
-        yc = prow[k] + 0.5
-        for t in range(m):
-            a[t] = np.float32(nx[ce, t])
-            b[t] = np.float32(ny[ce, t] * yc - cc[ce, t])
-            hw[t] = np.float32(half[ce, t])
-        for pix in range(start[k], start[k] + length[k]):
-            x = np.float32((pix % w_out) + 0.5)
-            cov = -np.inf
-            for t in range(m):
-                d = a[t] * x + b[t]
-                c = min(d + h, hw[t]) - max(d - h, -hw[t])
-                if c > cov:
-                    cov = c
-            cov = np.float32(min(max(cov, zero), one))
-            for ch in range(channels):
-                g = glass[pix, ch]
-                glass[pix, ch] = g + (lead[ch] - g) * cov
-
-
-@_jit
 def scan_edges(vertices, counts, height, offset, r0, corner, xl, xr, al, ar):
     """The span ends of convex polygons at pixel-centre rows, edge by edge: the loop of
     :func:`vitrail._raster.scan_convert` (see there), with its very operations, edges in
@@ -1355,6 +1325,593 @@ def shade_spans(first, count, a, b, glass):
                 v = a[k, ch] + b[k, ch] * x
                 glass[p, ch] = min(max(v, zero), one)
             p += 1
+
+
+@_jit
+def _numpy_sum(a, n):
+    """``a[:n].sum()`` (float64) in numpy's order, as its add.reduce runs along a contiguous
+    axis: 0.0 plus the pairwise sum (one by one below 8 values, else 8 partial sums, then
+    the rest); for n <= 128 (numpy splits longer runs in halves first)."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[i]
+        return 0.0 + res
+    r0 = a[0]
+    r1 = a[1]
+    r2 = a[2]
+    r3 = a[3]
+    r4 = a[4]
+    r5 = a[5]
+    r6 = a[6]
+    r7 = a[7]
+    i = 8
+    stop = n - n % 8
+    while i < stop:
+        r0 += a[i]
+        r1 += a[i + 1]
+        r2 += a[i + 2]
+        r3 += a[i + 3]
+        r4 += a[i + 4]
+        r5 += a[i + 5]
+        r6 += a[i + 6]
+        r7 += a[i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[i]
+        i += 1
+    return 0.0 + res
+
+
+@_jit
+def _divide(a, b):
+    """``a / b`` as numpy divides floats: inf or nan for b == 0, no exception."""
+    if b == 0.0:
+        if a == 0.0 or a != a:
+            return np.nan
+        return math.copysign(np.inf, a) * math.copysign(1.0, b)
+    return a / b
+
+
+@_jit
+def _clip_step(src, c, nx, ny, off, on_line, dst):
+    """One Sutherland-Hodgman step of the convex polygon ``src[:c]`` by the half-plane
+    ``nx x + ny y - off <= on_line`` into ``dst``; returns the new count.  The very
+    operations of :func:`clip_polygons` (labels aside)."""
+    m = 0
+    for t in range(c):
+        tn = t + 1 if t + 1 < c else 0
+        side = src[t, 0] * nx + src[t, 1] * ny - off
+        side_n = src[tn, 0] * nx + src[tn, 1] * ny - off
+        inside = side <= on_line
+        if inside:
+            dst[m, 0] = src[t, 0]
+            dst[m, 1] = src[t, 1]
+            m += 1
+        if inside != (side_n <= on_line):
+            frac = side / (side - side_n)
+            for d in range(2):
+                dst[m, d] = src[t, d] + (src[tn, d] - src[t, d]) * frac
+            m += 1
+    return m
+
+
+@_jit
+def _clip_step_labelled(src, src_lab, c, nx, ny, off, label, on_line, dst, dst_lab):
+    """:func:`_clip_step` carrying the edge labels as :func:`clip_polygons` does."""
+    m = 0
+    for t in range(c):
+        tn = t + 1 if t + 1 < c else 0
+        side = src[t, 0] * nx + src[t, 1] * ny - off
+        side_n = src[tn, 0] * nx + src[tn, 1] * ny - off
+        inside = side <= on_line
+        if inside:
+            dst[m, 0] = src[t, 0]
+            dst[m, 1] = src[t, 1]
+            dst_lab[m] = src_lab[t]
+            m += 1
+        if inside != (side_n <= on_line):
+            frac = side / (side - side_n)
+            for d in range(2):
+                dst[m, d] = src[t, d] + (src[tn, d] - src[t, d]) * frac
+            dst_lab[m] = label if inside else src_lab[t]
+            m += 1
+    return m
+
+
+@_jit
+def _room(buf, used, need):
+    """``buf`` with room for ``need`` rows, its first ``used`` rows kept."""
+    if need <= buf.shape[0]:
+        return buf
+    grown = np.empty((max(need, 2 * buf.shape[0]),) + buf.shape[1:], buf.dtype)
+    grown[:used] = buf[:used]
+    return grown
+
+
+@_jit
+def nearest_first(sites, cand):
+    """``cand`` (N, K) sorted per row by distance from the row's site, stably, padding (-1)
+    last: :func:`vitrail._diagram._candidates`' sort, with its very ``hypot``."""
+    n, k = cand.shape
+    out = np.empty((n, k), np.int64)
+    dist = np.empty(k)
+    for i in range(n):
+        m = 0
+        for q in range(k):
+            j = cand[i, q]
+            s = max(j, 0)
+            d = math.hypot(sites[s, 0] - sites[i, 0], sites[s, 1] - sites[i, 1])
+            if j < 0:
+                d = np.inf
+            # Insertion: after every equal distance, so equal ones keep their order.
+            p = m
+            while p > 0 and dist[p - 1] > d:
+                dist[p] = dist[p - 1]
+                out[i, p] = out[i, p - 1]
+                p -= 1
+            dist[p] = d
+            out[i, p] = j
+            m += 1
+    return out
+
+
+@_jit
+def voronoi_cells(sites, candidates, width, height, on_line, merge, pad):
+    """Every cell of :func:`vitrail._diagram.voronoi_diagram` at once: the image rectangle
+    clipped by the bisector of each candidate in turn, then vertices closer than
+    ``merge`` to the next one dropped (:func:`vitrail._diagram._merge_close`), with the
+    numpy code's very operations.  Returns padded ``vertices``, ``across`` (``pad`` in the
+    padding), ``counts``."""
+    n = sites.shape[0]
+    k_max = candidates.shape[1]
+    a = np.empty((16, 2))
+    a_lab = np.empty(16, np.int64)
+    b = np.empty((16, 2))
+    b_lab = np.empty(16, np.int64)
+    keep = np.empty(16, np.bool_)
+    flat = np.empty((8 * n + 8, 2))
+    flat_lab = np.empty(8 * n + 8, np.int64)
+    start = np.empty(n, np.int64)
+    counts = np.zeros(n, np.int64)
+    used = 0
+    for i in range(n):
+        a[0, 0] = 0.0
+        a[0, 1] = 0.0
+        a[1, 0] = width
+        a[1, 1] = 0.0
+        a[2, 0] = width
+        a[2, 1] = height
+        a[3, 0] = 0.0
+        a[3, 1] = height
+        a_lab[0] = -1
+        a_lab[1] = -2
+        a_lab[2] = -3
+        a_lab[3] = -4
+        c = 4
+        for k in range(k_max):
+            j = candidates[i, k]
+            if j < 0:
+                continue
+            d0 = sites[j, 0] - sites[i, 0]
+            d1 = sites[j, 1] - sites[i, 1]
+            length = math.hypot(d0, d1)
+            n0 = d0 / length
+            n1 = d1 / length
+            p0 = n0 * (sites[j, 0] + sites[i, 0]) * 0.5
+            p1 = n1 * (sites[j, 1] + sites[i, 1]) * 0.5
+            off = 0.0 + ((0.0 + p0) + p1)
+            if 2 * c > b.shape[0]:  # a step makes at most two vertices of each
+                a = _room(a, c, 2 * c)
+                a_lab = _room(a_lab, c, 2 * c)
+                b = _room(b, 0, 2 * c)
+                b_lab = _room(b_lab, 0, 2 * c)
+            c = _clip_step_labelled(a, a_lab, c, n0, n1, off, j, on_line, b, b_lab)
+            a, b = b, a
+            a_lab, b_lab = b_lab, a_lab
+        # _merge_close: drop a vertex on top of the next (keep all if < 3 would remain).
+        keep = _room(keep, 0, c)
+        kept = 0
+        for t in range(c):
+            tn = t + 1 if t + 1 < c else 0
+            keep[t] = math.hypot(a[tn, 0] - a[t, 0], a[tn, 1] - a[t, 1]) >= merge
+            if keep[t]:
+                kept += 1
+        flat = _room(flat, used, used + c)
+        flat_lab = _room(flat_lab, used, used + c)
+        start[i] = used
+        for t in range(c):
+            if keep[t] or kept < 3:
+                flat[used, 0] = a[t, 0]
+                flat[used, 1] = a[t, 1]
+                flat_lab[used] = a_lab[t]
+                used += 1
+        counts[i] = used - start[i]
+    new_cap = 1
+    for i in range(n):
+        new_cap = max(new_cap, counts[i])
+    vertices = np.zeros((n, new_cap, 2))
+    across = np.full((n, new_cap), pad, np.int64)
+    for i in range(n):
+        s = start[i]
+        m = counts[i]
+        for t in range(new_cap):
+            q = s + min(t, m - 1)
+            if m > 0:
+                vertices[i, t, 0] = flat[q, 0]
+                vertices[i, t, 1] = flat[q, 1]
+            if t < m:
+                across[i, t] = flat_lab[q]
+    return vertices, across, counts
+
+
+@_jit
+def polygon_lines(vertices, counts, inward, offset):
+    """:func:`vitrail._diagram.edge_lines` into ``inward`` (N, V, 2) and ``offset`` (N, V),
+    with its very operations (padding slots included)."""
+    n, cap = counts.shape[0], vertices.shape[1]
+    for i in range(n):
+        for t in range(cap):
+            tn = t + 1 if t + 1 < counts[i] else 0
+            e0 = vertices[i, tn, 0] - vertices[i, t, 0]
+            e1 = vertices[i, tn, 1] - vertices[i, t, 1]
+            length = math.hypot(e0, e1)
+            div = length if length > 0 else 1.0
+            a = -e1 / div
+            b = e0 / div
+            inward[i, t, 0] = a
+            inward[i, t, 1] = b
+            offset[i, t] = 0.0 + ((0.0 + a * vertices[i, t, 0]) + b * vertices[i, t, 1])
+
+
+@_jit
+def _mix(z):
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+@_jit
+def _identity(code, ids):
+    if code >= 0:
+        return np.uint64(ids[code])
+    return np.uint64((1 << 62) - code)
+
+
+@_jit
+def corner_exponents(vertices, counts, across, ids, z0, u):
+    """The hashes and Gaussian exponents of :func:`vitrail._render._corner_noise`, with its
+    very operations: ``u`` (N, V) per corner, and the exponents ``-d2 / scale2`` of the
+    corner pairs it weighs (see :func:`corner_weights` for which), for numpy's ``exp``."""
+    n, cap = across.shape
+    cross = np.empty(cap)
+    size = 0
+    for i in range(n):
+        size += _pairs(vertices, counts, i, cap)
+    arg = np.empty(size)
+    p = 0
+    for i in range(n):
+        k = counts[i]
+        zi = _mix(z0 ^ np.uint64(ids[i]))
+        for t in range(cap):
+            prev = k - 1 if t == 0 else t - 1
+            if prev < 0:
+                prev += cap
+            z = _mix(zi ^ _identity(across[i, prev], ids))
+            z = _mix(z ^ _identity(across[i, t], ids))
+            u[i, t] = 2.0 * (np.float64(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)) - 1.0
+        for t in range(cap):
+            if t < k:
+                tn = t + 1 if t + 1 < k else 0
+                cross[t] = (
+                    vertices[i, t, 0] * vertices[i, tn, 1] - vertices[i, t, 1] * vertices[i, tn, 0]
+                )
+            else:
+                cross[t] = 0.0
+        scale2 = 0.0625 * max(0.5 * _numpy_sum(cross, cap), 1e-12)
+        for a in range(cap):
+            if _same_row(vertices, k, i, a):
+                continue
+            for b in range(k):
+                if a < k and b < a:
+                    continue  # d2 is symmetric: taken from (b, a)
+                d0 = vertices[i, a, 0] - vertices[i, b, 0]
+                d1 = vertices[i, a, 1] - vertices[i, b, 1]
+                arg[p] = -(0.0 + ((0.0 + d0**2) + d1**2)) / scale2
+                p += 1
+    return arg
+
+
+@_jit
+def _same_row(vertices, k, i, a):
+    """Whether padding slot ``a`` of cell ``i`` repeats its last vertex (then its corner
+    weights are those of the last corner)."""
+    return (
+        a >= k
+        and k > 0
+        and vertices[i, a, 0] == vertices[i, k - 1, 0]
+        and vertices[i, a, 1] == vertices[i, k - 1, 1]
+    )
+
+
+@_jit
+def _pairs(vertices, counts, i, cap):
+    k = counts[i]
+    m = 0
+    for a in range(cap):
+        if not _same_row(vertices, k, i, a):
+            m += k - a if a < k else k
+    return m
+
+
+@_jit
+def corner_weights(vertices, counts, u, e, noise):
+    """:func:`vitrail._render._corner_noise` from :func:`corner_exponents`' ``u`` and
+    ``e = exp(arg)``: per corner, the weighted mean of ``u`` over the cell's corners, sums
+    in numpy's order over all V slots (the padding weighs 0)."""
+    n, cap = u.shape
+    w = np.empty((cap, cap))
+    wu = np.empty(cap)
+    wrow = np.empty(cap)
+    p = 0
+    for i in range(n):
+        k = counts[i]
+        for a in range(cap):
+            if _same_row(vertices, k, i, a):
+                noise[i, a] = noise[i, k - 1]
+                continue
+            for b in range(k):
+                if a < k and b < a:
+                    continue
+                w[a, b] = e[p]
+                if b < k and a < k:
+                    w[b, a] = e[p]
+                p += 1
+            for b in range(cap):
+                wrow[b] = w[a, b] * 1.0 if b < k else 0.0
+                wu[b] = wrow[b] * u[i, b]
+            noise[i, a] = _divide(_numpy_sum(wu, cap), _numpy_sum(wrow, cap))
+
+
+@_jit
+def _owns(centres, sx, sy, a, b, row, col):
+    """:func:`vitrail._cells._owns` for one pixel, with its very operations."""
+    x = (col + 0.5) / sx
+    y = (row + 0.5) / sy
+    xa = x - centres[a, 0]
+    ya = y - centres[a, 1]
+    xb = x - centres[b, 0]
+    yb = y - centres[b, 1]
+    da = xa * xa + ya * ya
+    db = xb * xb + yb * yb
+    return da < db or (da == db and a < b)
+
+
+@_jit
+def sort_spans(offset, r0, rows, xl, xr, height, width, centres, sx, sy, al, ar):
+    """The spans of :func:`vitrail._cells.cell_spans` from the scan conversion, with the
+    numpy code's very operations: those longer than 1e-9 px, sorted by row then by their
+    middle (stable, as ``np.lexsort``), their pixel runs (:func:`vitrail._cells._pixel_runs`)
+    and, for ``al``/``ar`` with rows (else (0, 1)), their Gouraud ``a``, ``b`` (float32).
+    Returns cell, row, slot, xl, xr, first, count, a, b."""
+    n = rows.shape[0]
+    # Bucket the kept slots by row, in slot order, then sort each row by the middle.
+    start = np.zeros(height + 1, np.int64)
+    for i in range(n):
+        for p in range(rows[i]):
+            s = offset[i] + p
+            if xr[s] - xl[s] > 1e-9:
+                start[r0[i] + p + 1] += 1
+    for r in range(height):
+        start[r + 1] += start[r]
+    total = start[height]
+    fill = start[:height].copy()
+    slot = np.empty(total, np.int64)
+    cell = np.empty(total, np.int64)
+    for i in range(n):
+        for p in range(rows[i]):
+            s = offset[i] + p
+            if xr[s] - xl[s] > 1e-9:
+                q = fill[r0[i] + p]
+                slot[q] = s
+                cell[q] = i
+                fill[r0[i] + p] += 1
+    row = np.empty(total, np.int64)
+    first = np.empty(total, np.int64)
+    count = np.empty(total, np.int64)
+    s_xl = np.empty(total)
+    s_xr = np.empty(total)
+    for r in range(height):
+        lo = start[r]
+        hi = start[r + 1]
+        m = hi - lo
+        if m == 0:
+            continue
+        key = np.empty(m)
+        for q in range(m):
+            key[q] = 0.5 * (xl[slot[lo + q]] + xr[slot[lo + q]])
+        order = np.argsort(key, kind="mergesort")
+        tmp_s = slot[lo:hi].copy()
+        tmp_c = cell[lo:hi].copy()
+        for q in range(m):
+            slot[lo + q] = tmp_s[order[q]]
+            cell[lo + q] = tmp_c[order[q]]
+        # The pixel runs: the seam pixel between two spans goes to the nearer site.
+        prev = 0
+        for q in range(lo, hi):
+            row[q] = r
+            s_xl[q] = xl[slot[q]]
+            s_xr[q] = xr[slot[q]]
+            if q == lo:
+                f = 0
+            else:
+                j = np.int64(min(max(np.ceil(s_xl[q] - 0.5), 0.0), float(width)))
+                left = cell[q - 1]
+                right = cell[q]
+                for _ in range(2):
+                    fwd = j < width and not _owns(centres, sx, sy, right, left, r, j)
+                    back = (not fwd) and j > 0 and _owns(centres, sx, sy, right, left, r, j - 1)
+                    j = j + (1 if fwd else 0) - (1 if back else 0)
+                f = min(max(j, 0), width)
+            f = max(f, prev)  # never before the previous span (a sliver gets no pixel)
+            first[q] = f
+            prev = f
+        for q in range(lo, hi):
+            count[q] = (first[q + 1] if q + 1 < hi else width) - first[q]
+    channels = al.shape[1]
+    shade = al.shape[0] > 0
+    a = np.empty((total if shade else 0, channels), np.float32)
+    b = np.empty((total if shade else 0, channels), np.float32)
+    if shade:
+        for q in range(total):
+            length = s_xr[q] - s_xl[q]
+            div = length if length > 0 else 1.0
+            for ch in range(channels):
+                cl = al[slot[q], ch]
+                b64 = (ar[slot[q], ch] - cl) / div
+                a[q, ch] = np.float32(cl - b64 * s_xl[q])
+                b[q, ch] = np.float32(b64)
+    return cell, row, slot, s_xl, s_xr, first, count, a, b
+
+
+@_jit
+def _scan_polygon(poly, c, height, xl, xr):
+    """:func:`scan_edges` for the one polygon ``poly[:c]`` (fewer than 3 vertices: none),
+    span ends into ``xl``/``xr`` from index 0; returns its first row and row count."""
+    if c < 3:
+        return 0, 0
+    ymin = np.inf
+    ymax = -np.inf
+    for t in range(c):
+        ymin = min(ymin, poly[t, 1])
+        ymax = max(ymax, poly[t, 1])
+    r0 = np.int64(min(max(np.ceil(ymin - 0.5), 0.0), float(height)))
+    r1 = np.int64(min(max(np.ceil(ymax - 0.5), 0.0), float(height)))
+    rows = max(r1 - r0, 0)
+    for p in range(rows):
+        xl[p] = 0.0
+        xr[p] = 0.0
+    for t in range(c):
+        tn = t + 1 if t + 1 < c else 0
+        x0 = poly[t, 0]
+        y0 = poly[t, 1]
+        x1 = poly[tn, 0]
+        y1 = poly[tn, 1]
+        a = min(max(math.ceil(min(y0, y1) - 0.5), 0), height)
+        b = min(max(math.ceil(max(y0, y1) - 0.5), 0), height)
+        lo = min(x0, x1)
+        hi = max(x0, x1)
+        right = y1 > y0
+        for r in range(a, b):
+            u = (r + 0.5 - y0) / (y1 - y0)
+            x = min(max(x0 + (x1 - x0) * u, lo), hi)
+            if right:
+                xr[r - r0] = x
+            else:
+                xl[r - r0] = x
+    return r0, rows
+
+
+@_jit
+def inset_runs(vertices, counts, inward, line_offset, half, height, on_line, offset, r0, rows,
+               slot, first, count):  # fmt: skip
+    """:func:`vitrail._lead.glass_runs` with the numpy code's very operations: each cell
+    clipped, edge by edge, by its edge's line moved in by the half-width plus half a pixel,
+    scan-converted, and per span the columns [g0, g1) inside it (no lead)."""
+    n, cap = counts.shape[0], vertices.shape[1]
+    total = 0
+    for i in range(n):
+        total += rows[i]
+    glass_l = np.full(total, np.inf)
+    glass_r = np.full(total, -np.inf)
+    size = 2 * cap + 1
+    a = np.empty((size, 2))
+    b = np.empty((size, 2))
+    gl = np.empty(height + 1)
+    gr = np.empty(height + 1)
+    for i in range(n):
+        c = counts[i]
+        for t in range(c):
+            a[t, 0] = vertices[i, t, 0]
+            a[t, 1] = vertices[i, t, 1]
+        for t in range(counts[i]):
+            inset = half[i, t] + 0.5 if half[i, t] > 0 else 0.0
+            if inset > 0 and c >= 3:
+                off = line_offset[i, t] + inset
+                if 2 * c > b.shape[0]:  # a step makes at most two vertices of each
+                    a = _room(a, c, 2 * c)
+                    b = _room(b, 0, 2 * c)
+                c = _clip_step(a, c, -inward[i, t, 0], -inward[i, t, 1], -off, on_line, b)
+                a, b = b, a
+        g_r0, g_rows = _scan_polygon(a, c, height, gl, gr)
+        for p in range(g_rows):
+            rel = g_r0 + p - r0[i]
+            if 0 <= rel < rows[i]:
+                glass_l[offset[i] + rel] = gl[p]
+                glass_r[offset[i] + rel] = gr[p]
+    m = slot.shape[0]
+    g0 = np.empty(m, np.int64)
+    g1 = np.empty(m, np.int64)
+    for q in range(m):
+        f = first[q]
+        end = f + count[q]
+        lo = glass_l[slot[q]]
+        hi = glass_r[slot[q]]
+        if hi > lo:
+            g0[q] = np.int64(min(max(np.ceil(lo - 0.5), float(f)), float(end)))
+            g1[q] = np.int64(min(max(np.ceil(hi - 0.5), float(g0[q])), float(end)))
+        else:
+            g0[q] = end
+            g1[q] = end
+    return g0, g1
+
+
+@_jit
+def lead_spans(first, count, g0, g1, row, cell, r0, w_out, counts, nx, ny, cc, half, lead,
+               glass):  # fmt: skip
+    """The lead of :func:`vitrail._lead.draw_lead` over spans (band rows from ``r0``):
+    each span's pixels outside its pure-glass run [g0, g1) get the coverage and blend of
+    the numpy code: per pixel, the largest over the cell's edges of the overlap of its
+    one-pixel box with the band of half-width ``half`` along the edge (normal ``nx, ny``,
+    offset ``cc``), clipped to [0, 1], then the blend, with its very float32 operations."""
+    channels = glass.shape[1]
+    cap = nx.shape[1]
+    a = np.empty(cap, np.float32)
+    b = np.empty(cap, np.float32)
+    hw = np.empty(cap, np.float32)
+    h = np.float32(0.5)
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    for k in range(first.shape[0]):
+        f = first[k]
+        end = f + count[k]
+        if g0[k] == f and g1[k] == end:
+            continue
+        ce = cell[k]
+        m = counts[ce]
+        yc = row[k] + 0.5
+        for t in range(m):
+            a[t] = np.float32(nx[ce, t])
+            b[t] = np.float32(ny[ce, t] * yc - cc[ce, t])
+            hw[t] = np.float32(half[ce, t])
+        base = (row[k] - r0) * w_out
+        for piece in range(2):
+            c0 = f if piece == 0 else g1[k]
+            c1 = g0[k] if piece == 0 else end
+            for col in range(c0, c1):
+                x = np.float32(col + 0.5)
+                cov = -np.inf
+                for t in range(m):
+                    d = a[t] * x + b[t]
+                    c = min(d + h, hw[t]) - max(d - h, -hw[t])
+                    if c > cov:
+                        cov = c
+                cov = np.float32(min(max(cov, zero), one))
+                pix = base + col
+                for ch in range(channels):
+                    g = glass[pix, ch]
+                    glass[pix, ch] = g + (lead[ch] - g) * cov
 
 
 @_jit

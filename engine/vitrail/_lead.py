@@ -18,7 +18,7 @@ import numpy as np
 
 from . import _kernels
 from ._cells import Spans
-from ._diagram import Diagram, clip_convex
+from ._diagram import _ON_LINE, Diagram, clip_convex
 from ._raster import Raster, scan_convert
 from .schema import Params
 
@@ -44,6 +44,11 @@ def glass_runs(raster: Raster, spans: Spans, half: np.ndarray) -> tuple[np.ndarr
     """Per span, the columns [g0, g1) that no lead reaches (pure glass)."""
     v, valid = raster.vertices, raster.valid
     inward, line_offset = raster.edge_lines()
+    if _kernels.AVAILABLE:  # the same steps, cell by cell (numba)
+        return _kernels.inset_runs(
+            v, raster.counts, inward, line_offset, half, raster.out_shape[0], _ON_LINE,
+            spans.offset, spans.r0, spans.rows, spans.slot, spans.first, spans.count,
+        )  # fmt: skip
     # Inset each edge by its half-width plus half a pixel (the anti-aliasing margin).
     inset = np.where(half > 0, half + 0.5, 0.0)
     inset_v, inset_a, inset_c = v, raster.diagram.across, raster.counts.copy()
@@ -96,10 +101,18 @@ def draw_lead(
 
     ``half`` is :func:`half_widths` in output pixels, ``runs`` :func:`glass_runs` and
     ``lead`` the ``(C,) float32`` lead colour; ``glass`` is the band's
-    ``(rows * W_out, C) float32`` glass.  numba's :func:`vitrail._kernels.lead_blend`
+    ``(rows * W_out, C) float32`` glass.  numba's :func:`vitrail._kernels.lead_spans`
     does it when available, with the very float32 operations of the numpy code below.
     """
     w_out = raster.out_shape[1]
+    if _kernels.AVAILABLE:
+        nx, ny, cc = raster.lead_lines()
+        _kernels.lead_spans(
+            spans.first[s0:s1], spans.count[s0:s1], runs[0][s0:s1], runs[1][s0:s1],
+            spans.row[s0:s1], spans.cell[s0:s1], r0, w_out, raster.counts, nx, ny, cc, half,
+            lead, glass,
+        )  # fmt: skip
+        return
     g0, g1 = runs[0][s0:s1], runs[1][s0:s1]
     f = spans.first[s0:s1]
     end = f + spans.count[s0:s1]
@@ -115,12 +128,6 @@ def draw_lead(
     start, length, pcell, prow = start[keep], length[keep], pcell[keep], prow[keep]
     inward, cc = raster.edge_lines()
     nx, ny = inward[..., 0], inward[..., 1]
-    if _kernels.AVAILABLE:
-        _kernels.lead_blend(
-            start, length, pcell, prow, w_out, raster.counts, np.ascontiguousarray(nx),
-            np.ascontiguousarray(ny), cc, half, lead, glass,
-        )  # fmt: skip
-        return
     k_all = raster.counts[pcell]
     for k in np.unique(k_all):
         sel = k_all == k

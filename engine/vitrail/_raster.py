@@ -62,14 +62,27 @@ class Raster:
         vy[snap] = centre[snap]
         self.counts = diagram.counts
         self.valid, self.nxt = diagram.slots()
+        self._lines: tuple[np.ndarray, np.ndarray] | None = None
+        self._lead_lines: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def edge_lines(self) -> tuple[np.ndarray, np.ndarray]:
         """Inward unit normals ``(N, V, 2)`` and offsets ``(N, V)`` of the cell edges.
 
         The distance of a point p from edge t of cell i, positive inside, is
-        ``normal[i, t] . p - offset[i, t]`` (output pixels).
+        ``normal[i, t] . p - offset[i, t]`` (output pixels).  Computed once (the lead of
+        every band reads them); do not write to them.
         """
-        return edge_lines(self.vertices, self.counts)
+        if self._lines is None:
+            self._lines = edge_lines(self.vertices, self.counts)
+        return self._lines
+
+    def lead_lines(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`edge_lines` as contiguous ``nx``, ``ny`` ``(N, V)`` and offsets."""
+        if self._lead_lines is None:
+            inward, offset = self.edge_lines()
+            nx = np.ascontiguousarray(inward[..., 0])
+            self._lead_lines = nx, np.ascontiguousarray(inward[..., 1]), offset
+        return self._lead_lines
 
 
 def scan_convert(vertices, counts, height, corner):

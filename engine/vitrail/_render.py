@@ -280,6 +280,18 @@ def _corner_noise(diagram: Diagram, ids: np.ndarray, seed: int) -> np.ndarray:
     """
     across, counts = diagram.across, diagram.counts
     n, cap = across.shape
+    if _kernels.AVAILABLE and cap <= 128:  # the same steps, cell by cell (numba)
+        with np.errstate(over="ignore"):
+            z0 = _mix(np.full(1, seed, np.uint64) + _GOLDEN)[0]
+        v = np.ascontiguousarray(diagram.vertices, np.float64)
+        c = np.asarray(counts, np.int64)
+        u = np.empty((n, cap))
+        arg = _kernels.corner_exponents(
+            v, c, np.ascontiguousarray(across, np.int64), np.asarray(ids, np.int64), z0, u
+        )
+        noise = np.empty((n, cap))
+        _kernels.corner_weights(v, c, u, np.exp(arg), noise)  # numpy's exp, as below
+        return noise
     t = np.arange(cap)[None, :]
     valid, _ = diagram.slots()
     prev = np.where(t == 0, counts[:, None] - 1, t - 1)
