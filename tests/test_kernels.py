@@ -484,8 +484,8 @@ def test_compiled_corner_noise_gives_the_numpy_noise(kind, seed):
 @pytest.mark.parametrize("scale", [1.0, 2.5, 0.7])
 @pytest.mark.parametrize("channels", [1, 3])
 def test_compiled_spans_and_runs_give_the_numpy_ones(kind, scale, channels):
-    # The spans (sorted, their seam pixels, their Gouraud colours or none), the tie pixels
-    # and the pure-glass runs, compiled and in numpy: the same arrays.
+    # The spans (sorted, their seam pixels, their Gouraud colours or none), the tie pixels,
+    # the lead's half-widths and the pure-glass runs, compiled and in numpy: the same arrays.
     from vitrail._cells import cell_spans, tie_pixels
     from vitrail._diagram import voronoi_diagram
     from vitrail._lead import glass_runs, half_widths
@@ -502,7 +502,8 @@ def test_compiled_spans_and_runs_give_the_numpy_ones(kind, scale, channels):
         spans, other = _both(cell_spans, raster, corner)
         _assert_same(spans, other)
         _assert_same(*_both(tie_pixels, raster, spans, corner, colors))
-        half = half_widths(d, colors, p, raster.mean_scale)
+        half, other = _both(half_widths, d, colors, p, raster.mean_scale)
+        _assert_same(half, other)
         _assert_same(*_both(glass_runs, raster, spans, half))
 
 

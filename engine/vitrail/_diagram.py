@@ -436,6 +436,11 @@ def _merge_close(vertices, across, counts):
 
 def _shared_edges(vertices, across, counts):
     """Each edge between two cells once, (i < j), with its end points."""
+    if _kernels.AVAILABLE:  # the same choice, cell by cell (numba)
+        return _kernels.shared_edges(
+            np.ascontiguousarray(vertices, np.float64), np.ascontiguousarray(across, np.int64),
+            np.asarray(counts, np.int64),
+        )  # fmt: skip
     valid, nxt = polygon_slots(counts, vertices.shape[1])
     i, s = np.nonzero(valid & (across >= 0))
     j = across[i, s]

@@ -9,12 +9,13 @@ They serve :mod:`vitrail._voronoi` (``nearest_labels``),
 ``deletion_slots``, ``deletion_sums``, ``insertion_sums_in``, ``insertion_sums_parallel``,
 ``keep_pairs``, which replace ``second_nearest``, ``insertion_sums``, ``cell_candidates``
 and ``pixel_errors``, no longer called) and the renderer:
-:mod:`vitrail._diagram` (``nearest_first``, ``voronoi_cells``, ``polygon_lines``,
-``clip_polygons``), :mod:`vitrail._raster` (``scan_edges``), :mod:`vitrail._cells`
-(``sort_spans``), :mod:`vitrail._render` (``corner_exponents``, ``corner_weights``,
-``shade_spans``) and :mod:`vitrail._lead` (``inset_runs``, ``lead_spans``).  Each of
-those keeps its numpy code and asks :data:`AVAILABLE` which to run.  They stay in one
-module rather than beside the modules they serve, on purpose:
+:mod:`vitrail._diagram` (``nearest_first``, ``voronoi_cells``, ``shared_edges``,
+``polygon_lines``, ``clip_polygons``), :mod:`vitrail._raster` (``scan_edges``),
+:mod:`vitrail._cells` (``sort_spans``), :mod:`vitrail._render` (``corner_exponents``,
+``corner_weights``, ``shade_spans``, ``fill_spans``) and :mod:`vitrail._lead`
+(``edge_half_widths``, ``inset_runs``, ``lead_spans``).  Each of those keeps its numpy
+code and asks :data:`AVAILABLE` which to run.  They stay in one module rather than beside
+the modules they serve, on purpose:
 
 * one place chooses compiled or numpy (numba present, new enough, ``VITRAIL_NUMBA`` not
   0): the tests switch every kernel off at once with ``monkeypatch.setattr(_kernels,
@@ -186,8 +187,11 @@ __all__ = [
     "scan_edges",
     "clip_polygons",
     "shade_spans",
+    "fill_spans",
     "nearest_first",
     "voronoi_cells",
+    "shared_edges",
+    "edge_half_widths",
     "polygon_lines",
     "corner_exponents",
     "corner_weights",
@@ -1318,12 +1322,38 @@ def shade_spans(first, count, a, b, glass):
     zero = np.float32(0.0)
     one = np.float32(1.0)
     p = 0
+    if channels == 3:  # the same, unrolled (RGB): about twice as fast
+        for k in range(first.shape[0]):
+            a0, a1, a2 = a[k, 0], a[k, 1], a[k, 2]
+            b0, b1, b2 = b[k, 0], b[k, 1], b[k, 2]
+            f = first[k]
+            for i in range(count[k]):
+                x = np.float32(f + i) + np.float32(0.5)
+                glass[p, 0] = min(max(a0 + b0 * x, zero), one)
+                glass[p, 1] = min(max(a1 + b1 * x, zero), one)
+                glass[p, 2] = min(max(a2 + b2 * x, zero), one)
+                p += 1
+        return
     for k in range(first.shape[0]):
         for i in range(count[k]):
             x = np.float32(first[k] + i) + np.float32(0.5)
             for ch in range(channels):
                 v = a[k, ch] + b[k, ch] * x
                 glass[p, ch] = min(max(v, zero), one)
+            p += 1
+
+
+@_jit
+def fill_spans(count, cell, colors, glass):
+    """Flat colours of consecutive spans into ``glass`` ((pixels, C), the spans' pixels in
+    order): ``np.repeat(colors[cell], count, axis=0)`` in place."""
+    channels = glass.shape[1]
+    p = 0
+    for k in range(count.shape[0]):
+        c = cell[k]
+        for _ in range(count[k]):
+            for ch in range(channels):
+                glass[p, ch] = colors[c, ch]
             p += 1
 
 
@@ -1547,6 +1577,96 @@ def voronoi_cells(sites, candidates, width, height, on_line, merge, pad):
 
 
 @_jit
+def shared_edges(vertices, across, counts):
+    """:func:`vitrail._diagram._shared_edges`: each edge between two cells once, ordered
+    by (lower, higher) cell, taken from the lower cell where it lists it (else the other),
+    the first such listing in (cell, slot) order, as the numpy code's stable sort picks."""
+    n = across.shape[0]
+    start = np.zeros(n + 1, np.int64)
+    for i in range(n):
+        for s in range(counts[i]):
+            j = across[i, s]
+            if j >= 0:
+                start[min(i, j) + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:n].copy()
+    ent_i = np.empty(start[n], np.int64)
+    ent_s = np.empty(start[n], np.int64)
+    for i in range(n):
+        for s in range(counts[i]):
+            j = across[i, s]
+            if j >= 0:
+                lo = min(i, j)
+                ent_i[fill[lo]] = i
+                ent_s[fill[lo]] = s
+                fill[lo] += 1
+    # Per lower cell: by higher cell, then listed by the lower first (stable).
+    rank = np.empty(start[n], np.int64)
+    n_edges = 0
+    for lo in range(n):
+        for q in range(start[lo], start[lo + 1]):
+            i = ent_i[q]
+            j = across[i, ent_s[q]]
+            rank[q] = 2 * max(i, j) + (1 if i != lo else 0)
+        for q in range(start[lo] + 1, start[lo + 1]):
+            r = rank[q]
+            ei = ent_i[q]
+            es = ent_s[q]
+            p = q
+            while p > start[lo] and rank[p - 1] > r:
+                rank[p] = rank[p - 1]
+                ent_i[p] = ent_i[p - 1]
+                ent_s[p] = ent_s[p - 1]
+                p -= 1
+            rank[p] = r
+            ent_i[p] = ei
+            ent_s[p] = es
+        for q in range(start[lo], start[lo + 1]):
+            if q == start[lo] or rank[q] // 2 != rank[q - 1] // 2:
+                n_edges += 1
+    edges = np.empty((n_edges, 2), np.int64)
+    points = np.empty((n_edges, 2, 2))
+    e = 0
+    for lo in range(n):
+        for q in range(start[lo], start[lo + 1]):
+            if q > start[lo] and rank[q] // 2 == rank[q - 1] // 2:
+                continue
+            i = ent_i[q]
+            s = ent_s[q]
+            sn = s + 1 if s + 1 < counts[i] else 0
+            edges[e, 0] = lo
+            edges[e, 1] = rank[q] // 2
+            swap = i != lo
+            for d in range(2):
+                points[e, 0, d] = vertices[i, sn, d] if swap else vertices[i, s, d]
+                points[e, 1, d] = vertices[i, s, d] if swap else vertices[i, sn, d]
+            e += 1
+    return edges, points
+
+
+@_jit
+def edge_half_widths(across, counts, colors, half_scale, lead_width, lead_contrast,
+                     on_border, border, half):  # fmt: skip
+    """:func:`vitrail._lead.half_widths` into ``half`` (N, V) zeros, with its very
+    operations: ``half_scale * (lead_width + lead_contrast * D_color)`` on shared edges,
+    and ``border`` on the image border if ``on_border``."""
+    channels = colors.shape[1]
+    diff = np.empty(channels)
+    for i in range(across.shape[0]):
+        for t in range(counts[i]):
+            j = across[i, t]
+            if j >= 0:
+                for ch in range(channels):
+                    d = colors[i, ch] - colors[j, ch]
+                    diff[ch] = d * d
+                dc = math.sqrt(_numpy_sum(diff, channels))
+                half[i, t] = half_scale * (lead_width + lead_contrast * dc)
+            elif on_border:
+                half[i, t] = border
+
+
+@_jit
 def polygon_lines(vertices, counts, inward, offset):
     """:func:`vitrail._diagram.edge_lines` into ``inward`` (N, V, 2) and ``offset`` (N, V),
     with its very operations (padding slots included)."""
@@ -1675,10 +1795,8 @@ def corner_weights(vertices, counts, u, e, noise):
 
 
 @_jit
-def _owns(centres, sx, sy, a, b, row, col):
-    """:func:`vitrail._cells._owns` for one pixel, with its very operations."""
-    x = (col + 0.5) / sx
-    y = (row + 0.5) / sy
+def _owns(centres, x, y, a, b):
+    """:func:`vitrail._cells._owns` at the point (x, y), with its very operations."""
     xa = x - centres[a, 0]
     ya = y - centres[a, 1]
     xb = x - centres[b, 0]
@@ -1686,6 +1804,48 @@ def _owns(centres, sx, sy, a, b, row, col):
     da = xa * xa + ya * ya
     db = xb * xb + yb * yb
     return da < db or (da == db and a < b)
+
+
+@_jit
+def _sort_stably(key, m, perm, tmp, runs):
+    """``0..m-1`` ordered by ``key`` as a stable sort orders them (equal keys keep their
+    order), by merging the ascending runs: a row's spans come in a few runs (cells are
+    numbered along the rows), so this is about linear.  Returns the array holding it."""
+    n_runs = 0
+    runs[0] = 0
+    for q in range(1, m):
+        if key[q] < key[q - 1]:
+            n_runs += 1
+            runs[n_runs] = q
+    n_runs += 1
+    runs[n_runs] = m
+    for q in range(m):
+        perm[q] = q
+    src = perm
+    dst = tmp
+    while n_runs > 1:
+        k = 0
+        done = 0
+        while k < n_runs:
+            lo = runs[k]
+            mid = runs[k + 1]
+            hi = runs[k + 2] if k + 1 < n_runs else mid
+            i = lo
+            j = mid
+            for o in range(lo, hi):
+                if j < hi and (i >= mid or key[src[j]] < key[src[i]]):
+                    dst[o] = src[j]
+                    j += 1
+                else:
+                    dst[o] = src[i]
+                    i += 1
+            runs[done] = lo
+            done += 1
+            k += 2
+        runs[done] = m
+        n_runs = done
+        src, dst = dst, src
+    return src
 
 
 @_jit
@@ -1703,7 +1863,9 @@ def sort_spans(offset, r0, rows, xl, xr, height, width, centres, sx, sy, al, ar)
             s = offset[i] + p
             if xr[s] - xl[s] > 1e-9:
                 start[r0[i] + p + 1] += 1
+    longest = 0
     for r in range(height):
+        longest = max(longest, start[r + 1])
         start[r + 1] += start[r]
     total = start[height]
     fill = start[:height].copy()
@@ -1713,10 +1875,18 @@ def sort_spans(offset, r0, rows, xl, xr, height, width, centres, sx, sy, al, ar)
         for p in range(rows[i]):
             s = offset[i] + p
             if xr[s] - xl[s] > 1e-9:
-                q = fill[r0[i] + p]
-                slot[q] = s
-                cell[q] = i
+                slot[fill[r0[i] + p]] = s
+                cell[fill[r0[i] + p]] = i
                 fill[r0[i] + p] += 1
+    xs = np.empty(width + 1)  # pixel centres in input coordinates, as _owns has them
+    for col in range(width + 1):
+        xs[col] = (col + 0.5) / sx
+    key = np.empty(longest)
+    perm = np.empty(longest, np.int64)
+    tmp = np.empty(longest, np.int64)
+    runs = np.empty(longest + 1, np.int64)
+    got = np.empty(longest, np.int64)
+    got_cell = np.empty(longest, np.int64)
     row = np.empty(total, np.int64)
     first = np.empty(total, np.int64)
     count = np.empty(total, np.int64)
@@ -1728,30 +1898,29 @@ def sort_spans(offset, r0, rows, xl, xr, height, width, centres, sx, sy, al, ar)
         m = hi - lo
         if m == 0:
             continue
-        key = np.empty(m)
         for q in range(m):
-            key[q] = 0.5 * (xl[slot[lo + q]] + xr[slot[lo + q]])
-        order = np.argsort(key, kind="mergesort")
-        tmp_s = slot[lo:hi].copy()
-        tmp_c = cell[lo:hi].copy()
-        for q in range(m):
-            slot[lo + q] = tmp_s[order[q]]
-            cell[lo + q] = tmp_c[order[q]]
+            got[q] = slot[lo + q]
+            got_cell[q] = cell[lo + q]
+            key[q] = 0.5 * (xl[got[q]] + xr[got[q]])
+        order = _sort_stably(key, m, perm, tmp, runs)
+        y = (r + 0.5) / sy
         # The pixel runs: the seam pixel between two spans goes to the nearer site.
         prev = 0
         for q in range(lo, hi):
+            s = got[order[q - lo]]
+            slot[q] = s
+            cell[q] = got_cell[order[q - lo]]
             row[q] = r
-            s_xl[q] = xl[slot[q]]
-            s_xr[q] = xr[slot[q]]
-            if q == lo:
-                f = 0
-            else:
+            s_xl[q] = xl[s]
+            s_xr[q] = xr[s]
+            f = 0
+            if q > lo:
                 j = np.int64(min(max(np.ceil(s_xl[q] - 0.5), 0.0), float(width)))
                 left = cell[q - 1]
                 right = cell[q]
                 for _ in range(2):
-                    fwd = j < width and not _owns(centres, sx, sy, right, left, r, j)
-                    back = (not fwd) and j > 0 and _owns(centres, sx, sy, right, left, r, j - 1)
+                    fwd = j < width and not _owns(centres, xs[j], y, right, left)
+                    back = (not fwd) and j > 0 and _owns(centres, xs[j - 1], y, right, left)
                     j = j + (1 if fwd else 0) - (1 if back else 0)
                 f = min(max(j, 0), width)
             f = max(f, prev)  # never before the previous span (a sliver gets no pixel)

@@ -28,8 +28,15 @@ __all__ = ["draw_lead", "glass_runs", "half_widths"]
 def half_widths(diagram: Diagram, colors: np.ndarray, params: Params, scale: float):
     """``(N, V)`` half-width of the lead on each cell edge, in output pixels."""
     across = diagram.across
-    valid, _ = diagram.slots()
     half = np.zeros(across.shape)
+    if _kernels.AVAILABLE and colors.dtype == np.float64:  # the same, edge by edge (numba)
+        _kernels.edge_half_widths(
+            np.ascontiguousarray(across, np.int64), np.asarray(diagram.counts, np.int64),
+            colors, 0.5 * scale, float(params.lead_width), float(params.lead_contrast),
+            bool(params.border_lead), scale * params.lead_width, half,
+        )  # fmt: skip
+        return half
+    valid, _ = diagram.slots()
     i, t = np.nonzero(valid & (across >= 0))
     j = across[i, t]
     dc = np.sqrt(((colors[i] - colors[j]) ** 2).sum(axis=1))

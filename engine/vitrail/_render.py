@@ -209,10 +209,14 @@ def _draw_band(raster: Raster, plan: _Plan, r0: int, r1: int, out, alpha_out) ->
     count = spans.count[s0:s1]
     rows = r1 - r0
     c = pattern.colors.shape[1]
-    in_place = plan.shaded and _kernels.AVAILABLE
+    in_place = _kernels.AVAILABLE
     if in_place:
         glass = out[r0:r1].reshape(rows * w_out, c)  # a view: drawn in place
-        _kernels.shade_spans(spans.first[s0:s1], count, spans.a[s0:s1], spans.b[s0:s1], glass)
+        if plan.shaded:
+            a, b = spans.a[s0:s1], spans.b[s0:s1]
+            _kernels.shade_spans(spans.first[s0:s1], count, a, b, glass)
+        else:
+            _kernels.fill_spans(count, cell, pattern.colors, glass)
     elif plan.shaded:
         glass = np.repeat(spans.a[s0:s1], count, axis=0).reshape(rows, w_out, c)
         slope = np.repeat(spans.b[s0:s1], count, axis=0).reshape(rows, w_out, c)
@@ -232,7 +236,12 @@ def _draw_band(raster: Raster, plan: _Plan, r0: int, r1: int, out, alpha_out) ->
         draw_lead(raster, spans, s0, s1, r0, plan.half, plan.glass_runs, plan.lead, glass)
     if not in_place:
         out[r0:r1] = glass.reshape(rows, w_out, c)
-    if alpha_out is not None:
+    if alpha_out is not None and in_place:
+        alpha = alpha_out[r0:r1].reshape(rows * w_out, 1)
+        _kernels.fill_spans(count, cell, pattern.alpha.reshape(-1, 1), alpha)
+        if len(tie_pix):
+            alpha[tie_pix, 0] = pattern.alpha[ties.cell[t0:t1]]
+    elif alpha_out is not None:
         alpha = np.repeat(pattern.alpha[cell], count)
         if len(tie_pix):
             alpha[tie_pix] = pattern.alpha[ties.cell[t0:t1]]
