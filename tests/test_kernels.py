@@ -305,6 +305,16 @@ def test_compiled_lead_gives_the_numpy_pixels(seed, channels, scale, glass):
     assert np.all(np.abs(compiled - lead) < 1e-6, axis=2).any()  # some pixels are all lead
 
 
+def _site_centres(seed, h, w, n):
+    """``n`` distinct pixel sites, off the pixel centres by up to 0.9 px for odd seeds."""
+    rng = np.random.default_rng(seed)
+    flat = rng.choice(h * w, size=n, replace=False)
+    centres = np.stack([flat % w, flat // w], axis=1).astype(np.float64)
+    if seed % 2:
+        centres += rng.random((n, 2)) * 0.9
+    return rng, centres
+
+
 @needs_numba
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 @pytest.mark.parametrize("shaded", [False, True])
@@ -314,25 +324,13 @@ def test_compiled_scan_conversion_gives_the_numpy_spans(seed, shaded):
     from vitrail._diagram import voronoi_diagram
     from vitrail._raster import scan_convert
 
-    rng = np.random.default_rng(seed)
     h, w, n = 40, 57, 30
-    flat = rng.choice(h * w, size=n, replace=False)
-    centres = np.stack([flat % w, flat // w], axis=1).astype(np.float64)
-    if seed % 2:
-        centres += rng.random((n, 2)) * 0.9
+    rng, centres = _site_centres(seed, h, w, n)
     d = voronoi_diagram(centres, (h, w))
     for scale in (1.0, 2.5):
         vertices = d.vertices * scale
         corner = rng.random((n, vertices.shape[1], 3)) if shaded else None
-        compiled = scan_convert(vertices, d.counts, int(h * scale), corner)
-        with pytest.MonkeyPatch.context() as mp:
-            mp.setattr(_kernels, "AVAILABLE", False)
-            numpy_ = scan_convert(vertices, d.counts, int(h * scale), corner)
-        for a, b in zip(compiled, numpy_, strict=True):
-            if b is None:
-                assert a is None
-            else:
-                np.testing.assert_array_equal(a, b)
+        _assert_same(*_both(scan_convert, vertices, d.counts, int(h * scale), corner))
 
 
 @needs_numba
@@ -342,32 +340,18 @@ def test_compiled_clipping_gives_the_numpy_polygons(seed):
     # some of its cells by random lines, compiled and in numpy: the same arrays.
     from vitrail._diagram import clip_convex, voronoi_diagram
 
-    rng = np.random.default_rng(seed)
     h, w, n = 37, 61, 40
-    flat = rng.choice(h * w, size=n, replace=False)
-    centres = np.stack([flat % w, flat // w], axis=1).astype(np.float64)
-    if seed % 2:
-        centres += rng.random((n, 2)) * 0.9
-
-    def both(fn):
-        compiled = fn()
-        with pytest.MonkeyPatch.context() as mp:
-            mp.setattr(_kernels, "AVAILABLE", False)
-            numpy_ = fn()
-        return compiled, numpy_
-
-    d, other = both(lambda: voronoi_diagram(centres, (h, w)))
-    for name in ("vertices", "counts", "across", "edges", "edge_points"):
-        np.testing.assert_array_equal(getattr(d, name), getattr(other, name))
+    rng, centres = _site_centres(seed, h, w, n)
+    d, other = _both(voronoi_diagram, centres, (h, w))
+    _assert_same(d, other)
     rows = np.sort(rng.choice(n, size=15, replace=False))
     angle = rng.random(15) * 2 * np.pi
     normal = np.stack([np.cos(angle), np.sin(angle)], axis=1)
     offset = (d.sites[rows] * normal).sum(axis=1) + rng.normal(0, 2, 15)
     label = -rng.integers(1, 5, 15)
-    a, b = both(lambda: clip_convex(d.vertices, d.across, d.counts, rows, normal, offset, label))
+    a, b = _both(clip_convex, d.vertices, d.across, d.counts, rows, normal, offset, label)
     assert not np.array_equal(a[2], d.counts)  # some cells were clipped
-    for x, y in zip(a, b, strict=True):
-        np.testing.assert_array_equal(x, y)
+    _assert_same(a, b)
 
 
 # --- the renderer's compiled passes against their numpy code ------------------------------
