@@ -174,8 +174,9 @@ def voronoi_diagram(sites: np.ndarray, shape: tuple[int, int]) -> Diagram:
     ).copy()
     counts = np.full(n, 4, np.int64)
     if _kernels.AVAILABLE:  # the same steps, cell by cell (numba)
+        room = 4 + candidates.shape[1]  # vertices per cell: each clip adds one at most
         vertices, across, counts = _kernels.voronoi_cells(
-            sites, candidates, float(w), float(h), _ON_LINE, _MERGE, _PAD
+            sites, candidates, float(w), float(h), _ON_LINE, _MERGE, _PAD, room
         )
         edges, edge_points = _shared_edges(vertices, across, counts)
         return Diagram((h, w), sites, vertices, counts, across, edges, edge_points)

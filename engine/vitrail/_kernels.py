@@ -198,6 +198,7 @@ __all__ = [
     "sort_spans",
     "inset_runs",
     "lead_spans",
+    "draw_rows",
     "second_nearest",
     "insertion_sums",
     "cell_candidates",
@@ -1407,8 +1408,11 @@ def _divide(a, b):
 @_jit
 def _clip_step(src, c, nx, ny, off, on_line, dst):
     """One Sutherland-Hodgman step of the convex polygon ``src[:c]`` by the half-plane
-    ``nx x + ny y - off <= on_line`` into ``dst``; returns the new count.  The very
-    operations of :func:`clip_polygons` (labels aside)."""
+    ``nx x + ny y - off <= on_line`` into ``dst``; returns the new count, or -1 when every
+    vertex is inside (the step would copy the polygon).  The very operations of
+    :func:`clip_polygons` (labels aside)."""
+    if not _cuts(src, c, nx, ny, off, on_line):
+        return -1
     m = 0
     for t in range(c):
         tn = t + 1 if t + 1 < c else 0
@@ -1428,8 +1432,18 @@ def _clip_step(src, c, nx, ny, off, on_line, dst):
 
 
 @_jit
+def _cuts(src, c, nx, ny, off, on_line):
+    """Whether a vertex of ``src[:c]`` lies outside the half-plane of :func:`_clip_step`."""
+    for t in range(c):
+        if not src[t, 0] * nx + src[t, 1] * ny - off <= on_line:
+            return True
+    return False
+
+
+@_jit
 def _clip_step_labelled(src, src_lab, c, nx, ny, off, label, on_line, dst, dst_lab):
-    """:func:`_clip_step` carrying the edge labels as :func:`clip_polygons` does."""
+    """:func:`_clip_step` carrying the edge labels as :func:`clip_polygons` does (without
+    the test for no cut: a Delaunay neighbour's bisector nearly always cuts)."""
     m = 0
     for t in range(c):
         tn = t + 1 if t + 1 < c else 0
@@ -1487,92 +1501,102 @@ def nearest_first(sites, cand):
     return out
 
 
-@_jit
-def voronoi_cells(sites, candidates, width, height, on_line, merge, pad):
+@_pjit
+def voronoi_cells(sites, candidates, width, height, on_line, merge, pad, room):
     """Every cell of :func:`vitrail._diagram.voronoi_diagram` at once: the image rectangle
     clipped by the bisector of each candidate in turn, then vertices closer than
     ``merge`` to the next one dropped (:func:`vitrail._diagram._merge_close`), with the
     numpy code's very operations.  Returns padded ``vertices``, ``across`` (``pad`` in the
-    padding), ``counts``."""
+    padding), ``counts``.  Blocks of cells run in parallel, each cell on its own, into
+    ``room`` slots per cell (a clip adds at most one vertex to a convex polygon, so 4 +
+    K do; a cell that needs more has them all tried again with twice the room)."""
     n = sites.shape[0]
     k_max = candidates.shape[1]
-    a = np.empty((16, 2))
-    a_lab = np.empty(16, np.int64)
-    b = np.empty((16, 2))
-    b_lab = np.empty(16, np.int64)
-    keep = np.empty(16, np.bool_)
-    flat = np.empty((8 * n + 8, 2))
-    flat_lab = np.empty(8 * n + 8, np.int64)
-    start = np.empty(n, np.int64)
-    counts = np.zeros(n, np.int64)
-    used = 0
-    for i in range(n):
-        a[0, 0] = 0.0
-        a[0, 1] = 0.0
-        a[1, 0] = width
-        a[1, 1] = 0.0
-        a[2, 0] = width
-        a[2, 1] = height
-        a[3, 0] = 0.0
-        a[3, 1] = height
-        a_lab[0] = -1
-        a_lab[1] = -2
-        a_lab[2] = -3
-        a_lab[3] = -4
-        c = 4
-        for k in range(k_max):
-            j = candidates[i, k]
-            if j < 0:
-                continue
-            d0 = sites[j, 0] - sites[i, 0]
-            d1 = sites[j, 1] - sites[i, 1]
-            length = math.hypot(d0, d1)
-            n0 = d0 / length
-            n1 = d1 / length
-            p0 = n0 * (sites[j, 0] + sites[i, 0]) * 0.5
-            p1 = n1 * (sites[j, 1] + sites[i, 1]) * 0.5
-            off = 0.0 + ((0.0 + p0) + p1)
-            if 2 * c > b.shape[0]:  # a step makes at most two vertices of each
-                a = _room(a, c, 2 * c)
-                a_lab = _room(a_lab, c, 2 * c)
-                b = _room(b, 0, 2 * c)
-                b_lab = _room(b_lab, 0, 2 * c)
-            c = _clip_step_labelled(a, a_lab, c, n0, n1, off, j, on_line, b, b_lab)
-            a, b = b, a
-            a_lab, b_lab = b_lab, a_lab
-        # _merge_close: drop a vertex on top of the next (keep all if < 3 would remain).
-        keep = _room(keep, 0, c)
-        kept = 0
-        for t in range(c):
-            tn = t + 1 if t + 1 < c else 0
-            keep[t] = math.hypot(a[tn, 0] - a[t, 0], a[tn, 1] - a[t, 1]) >= merge
-            if keep[t]:
-                kept += 1
-        flat = _room(flat, used, used + c)
-        flat_lab = _room(flat_lab, used, used + c)
-        start[i] = used
-        for t in range(c):
-            if keep[t] or kept < 3:
-                flat[used, 0] = a[t, 0]
-                flat[used, 1] = a[t, 1]
-                flat_lab[used] = a_lab[t]
-                used += 1
-        counts[i] = used - start[i]
+    cap = max(room, 1)
+    block = 64
+    blocks = (n + block - 1) // block
+    while True:
+        work = max(cap, 4)
+        poly = np.empty((n, cap, 2))
+        lab = np.empty((n, cap), np.int64)
+        counts = np.zeros(n, np.int64)
+        wide = np.zeros(blocks, np.bool_)
+        for blk in _prange(blocks):
+            a = np.empty((work, 2))
+            a_lab = np.empty(work, np.int64)
+            b = np.empty((work, 2))
+            b_lab = np.empty(work, np.int64)
+            keep = np.empty(work, np.bool_)
+            for i in range(blk * block, min(blk * block + block, n)):
+                a[0, 0] = 0.0
+                a[0, 1] = 0.0
+                a[1, 0] = width
+                a[1, 1] = 0.0
+                a[2, 0] = width
+                a[2, 1] = height
+                a[3, 0] = 0.0
+                a[3, 1] = height
+                a_lab[0] = -1
+                a_lab[1] = -2
+                a_lab[2] = -3
+                a_lab[3] = -4
+                c = 4
+                for k in range(k_max):
+                    j = candidates[i, k]
+                    if j < 0:
+                        continue
+                    d0 = sites[j, 0] - sites[i, 0]
+                    d1 = sites[j, 1] - sites[i, 1]
+                    length = math.hypot(d0, d1)
+                    n0 = d0 / length
+                    n1 = d1 / length
+                    p0 = n0 * (sites[j, 0] + sites[i, 0]) * 0.5
+                    p1 = n1 * (sites[j, 1] + sites[i, 1]) * 0.5
+                    off = 0.0 + ((0.0 + p0) + p1)
+                    if 2 * c > b.shape[0]:  # a step makes at most two vertices of each
+                        a = _room(a, c, 2 * c)
+                        a_lab = _room(a_lab, c, 2 * c)
+                        b = _room(b, 0, 2 * c)
+                        b_lab = _room(b_lab, 0, 2 * c)
+                    c = _clip_step_labelled(a, a_lab, c, n0, n1, off, j, on_line, b, b_lab)
+                    a, b = b, a
+                    a_lab, b_lab = b_lab, a_lab
+                # _merge_close: drop a vertex on the next (keep all if < 3 would remain).
+                keep = _room(keep, 0, c)
+                kept = 0
+                for t in range(c):
+                    tn = t + 1 if t + 1 < c else 0
+                    keep[t] = math.hypot(a[tn, 0] - a[t, 0], a[tn, 1] - a[t, 1]) >= merge
+                    if keep[t]:
+                        kept += 1
+                m = 0
+                for t in range(c):
+                    if keep[t] or kept < 3:
+                        if m < cap:
+                            poly[i, m, 0] = a[t, 0]
+                            poly[i, m, 1] = a[t, 1]
+                            lab[i, m] = a_lab[t]
+                        m += 1
+                counts[i] = m
+                if m > cap:
+                    wide[blk] = True
+        if not wide.any():
+            break
+        cap *= 2
     new_cap = 1
     for i in range(n):
         new_cap = max(new_cap, counts[i])
     vertices = np.zeros((n, new_cap, 2))
     across = np.full((n, new_cap), pad, np.int64)
-    for i in range(n):
-        s = start[i]
+    for i in _prange(n):
         m = counts[i]
         for t in range(new_cap):
-            q = s + min(t, m - 1)
+            q = min(t, m - 1)
             if m > 0:
-                vertices[i, t, 0] = flat[q, 0]
-                vertices[i, t, 1] = flat[q, 1]
+                vertices[i, t, 0] = poly[i, q, 0]
+                vertices[i, t, 1] = poly[i, q, 1]
             if t < m:
-                across[i, t] = flat_lab[q]
+                across[i, t] = lab[i, q]
     return vertices, across, counts
 
 
@@ -1849,12 +1873,36 @@ def _sort_stably(key, m, perm, tmp, runs):
 
 
 @_jit
+def _pixel_runs(lo, hi, y, cell, xl, xs, centres, width, first, count):
+    """:func:`vitrail._cells._pixel_runs` for the sorted spans [lo, hi) of one row (pixel
+    centres at y and ``xs``): the seam pixel between two spans goes to the nearer site."""
+    prev = 0
+    for q in range(lo, hi):
+        f = 0
+        if q > lo:
+            j = np.int64(min(max(np.ceil(xl[q] - 0.5), 0.0), float(width)))
+            left = cell[q - 1]
+            right = cell[q]
+            for _ in range(2):
+                fwd = j < width and not _owns(centres, xs[j], y, right, left)
+                back = (not fwd) and j > 0 and _owns(centres, xs[j - 1], y, right, left)
+                j = j + (1 if fwd else 0) - (1 if back else 0)
+            f = min(max(j, 0), width)
+        f = max(f, prev)  # never before the previous span (a sliver gets no pixel)
+        first[q] = f
+        prev = f
+    for q in range(lo, hi):
+        count[q] = (first[q + 1] if q + 1 < hi else width) - first[q]
+
+
+@_pjit
 def sort_spans(offset, r0, rows, xl, xr, height, width, centres, sx, sy, al, ar):
     """The spans of :func:`vitrail._cells.cell_spans` from the scan conversion, with the
     numpy code's very operations: those longer than 1e-9 px, sorted by row then by their
     middle (stable, as ``np.lexsort``), their pixel runs (:func:`vitrail._cells._pixel_runs`)
     and, for ``al``/``ar`` with rows (else (0, 1)), their Gouraud ``a``, ``b`` (float32).
-    Returns cell, row, slot, xl, xr, first, count, a, b."""
+    Returns cell, row, slot, xl, xr, first, count, a, b.  Blocks of rows run in parallel,
+    each on its own spans: the thread count changes nothing."""
     n = rows.shape[0]
     # Bucket the kept slots by row, in slot order, then sort each row by the middle.
     start = np.zeros(height + 1, np.int64)
@@ -1881,59 +1929,44 @@ def sort_spans(offset, r0, rows, xl, xr, height, width, centres, sx, sy, al, ar)
     xs = np.empty(width + 1)  # pixel centres in input coordinates, as _owns has them
     for col in range(width + 1):
         xs[col] = (col + 0.5) / sx
-    key = np.empty(longest)
-    perm = np.empty(longest, np.int64)
-    tmp = np.empty(longest, np.int64)
-    runs = np.empty(longest + 1, np.int64)
-    got = np.empty(longest, np.int64)
-    got_cell = np.empty(longest, np.int64)
     row = np.empty(total, np.int64)
     first = np.empty(total, np.int64)
     count = np.empty(total, np.int64)
     s_xl = np.empty(total)
     s_xr = np.empty(total)
-    for r in range(height):
-        lo = start[r]
-        hi = start[r + 1]
-        m = hi - lo
-        if m == 0:
-            continue
-        for q in range(m):
-            got[q] = slot[lo + q]
-            got_cell[q] = cell[lo + q]
-            key[q] = 0.5 * (xl[got[q]] + xr[got[q]])
-        order = _sort_stably(key, m, perm, tmp, runs)
-        y = (r + 0.5) / sy
-        # The pixel runs: the seam pixel between two spans goes to the nearer site.
-        prev = 0
-        for q in range(lo, hi):
-            s = got[order[q - lo]]
-            slot[q] = s
-            cell[q] = got_cell[order[q - lo]]
-            row[q] = r
-            s_xl[q] = xl[s]
-            s_xr[q] = xr[s]
-            f = 0
-            if q > lo:
-                j = np.int64(min(max(np.ceil(s_xl[q] - 0.5), 0.0), float(width)))
-                left = cell[q - 1]
-                right = cell[q]
-                for _ in range(2):
-                    fwd = j < width and not _owns(centres, xs[j], y, right, left)
-                    back = (not fwd) and j > 0 and _owns(centres, xs[j - 1], y, right, left)
-                    j = j + (1 if fwd else 0) - (1 if back else 0)
-                f = min(max(j, 0), width)
-            f = max(f, prev)  # never before the previous span (a sliver gets no pixel)
-            first[q] = f
-            prev = f
-        for q in range(lo, hi):
-            count[q] = (first[q + 1] if q + 1 < hi else width) - first[q]
+    block = 16
+    for blk in _prange((height + block - 1) // block):
+        key = np.empty(longest)
+        perm = np.empty(longest, np.int64)
+        tmp = np.empty(longest, np.int64)
+        runs = np.empty(longest + 1, np.int64)
+        got = np.empty(longest, np.int64)
+        got_cell = np.empty(longest, np.int64)
+        for r in range(blk * block, min(blk * block + block, height)):
+            lo = start[r]
+            hi = start[r + 1]
+            m = hi - lo
+            if m == 0:
+                continue
+            for q in range(m):
+                got[q] = slot[lo + q]
+                got_cell[q] = cell[lo + q]
+                key[q] = 0.5 * (xl[got[q]] + xr[got[q]])
+            order = _sort_stably(key, m, perm, tmp, runs)
+            for q in range(m):
+                s = got[order[q]]
+                slot[lo + q] = s
+                cell[lo + q] = got_cell[order[q]]
+                row[lo + q] = r
+                s_xl[lo + q] = xl[s]
+                s_xr[lo + q] = xr[s]
+            _pixel_runs(lo, hi, (r + 0.5) / sy, cell, s_xl, xs, centres, width, first, count)
     channels = al.shape[1]
     shade = al.shape[0] > 0
     a = np.empty((total if shade else 0, channels), np.float32)
     b = np.empty((total if shade else 0, channels), np.float32)
     if shade:
-        for q in range(total):
+        for q in _prange(total):
             length = s_xr[q] - s_xl[q]
             div = length if length > 0 else 1.0
             for ch in range(channels):
@@ -1982,12 +2015,13 @@ def _scan_polygon(poly, c, height, xl, xr):
     return r0, rows
 
 
-@_jit
+@_pjit
 def inset_runs(vertices, counts, inward, line_offset, half, height, on_line, offset, r0, rows,
                slot, first, count):  # fmt: skip
     """:func:`vitrail._lead.glass_runs` with the numpy code's very operations: each cell
     clipped, edge by edge, by its edge's line moved in by the half-width plus half a pixel,
-    scan-converted, and per span the columns [g0, g1) inside it (no lead)."""
+    scan-converted, and per span the columns [g0, g1) inside it (no lead).  Blocks of cells
+    run in parallel, each cell on its own."""
     n, cap = counts.shape[0], vertices.shape[1]
     total = 0
     for i in range(n):
@@ -1995,34 +2029,38 @@ def inset_runs(vertices, counts, inward, line_offset, half, height, on_line, off
     glass_l = np.full(total, np.inf)
     glass_r = np.full(total, -np.inf)
     size = 2 * cap + 1
-    a = np.empty((size, 2))
-    b = np.empty((size, 2))
-    gl = np.empty(height + 1)
-    gr = np.empty(height + 1)
-    for i in range(n):
-        c = counts[i]
-        for t in range(c):
-            a[t, 0] = vertices[i, t, 0]
-            a[t, 1] = vertices[i, t, 1]
-        for t in range(counts[i]):
-            inset = half[i, t] + 0.5 if half[i, t] > 0 else 0.0
-            if inset > 0 and c >= 3:
-                off = line_offset[i, t] + inset
-                if 2 * c > b.shape[0]:  # a step makes at most two vertices of each
-                    a = _room(a, c, 2 * c)
-                    b = _room(b, 0, 2 * c)
-                c = _clip_step(a, c, -inward[i, t, 0], -inward[i, t, 1], -off, on_line, b)
-                a, b = b, a
-        g_r0, g_rows = _scan_polygon(a, c, height, gl, gr)
-        for p in range(g_rows):
-            rel = g_r0 + p - r0[i]
-            if 0 <= rel < rows[i]:
-                glass_l[offset[i] + rel] = gl[p]
-                glass_r[offset[i] + rel] = gr[p]
+    block = 64
+    for blk in _prange((n + block - 1) // block):
+        a = np.empty((size, 2))
+        b = np.empty((size, 2))
+        gl = np.empty(height + 1)
+        gr = np.empty(height + 1)
+        for i in range(blk * block, min(blk * block + block, n)):
+            c = counts[i]
+            for t in range(c):
+                a[t, 0] = vertices[i, t, 0]
+                a[t, 1] = vertices[i, t, 1]
+            for t in range(counts[i]):
+                inset = half[i, t] + 0.5 if half[i, t] > 0 else 0.0
+                if inset > 0 and c >= 3:
+                    off = line_offset[i, t] + inset
+                    if 2 * c > b.shape[0]:  # a step makes at most two vertices of each
+                        a = _room(a, c, 2 * c)
+                        b = _room(b, 0, 2 * c)
+                    cut = _clip_step(a, c, -inward[i, t, 0], -inward[i, t, 1], -off, on_line, b)
+                    if cut >= 0:
+                        c = cut
+                        a, b = b, a
+            g_r0, g_rows = _scan_polygon(a, c, height, gl, gr)
+            for p in range(g_rows):
+                rel = g_r0 + p - r0[i]
+                if 0 <= rel < rows[i]:
+                    glass_l[offset[i] + rel] = gl[p]
+                    glass_r[offset[i] + rel] = gr[p]
     m = slot.shape[0]
     g0 = np.empty(m, np.int64)
     g1 = np.empty(m, np.int64)
-    for q in range(m):
+    for q in _prange(m):
         f = first[q]
         end = f + count[q]
         lo = glass_l[slot[q]]
@@ -2081,6 +2119,119 @@ def lead_spans(first, count, g0, g1, row, cell, r0, w_out, counts, nx, ny, cc, h
                 for ch in range(channels):
                     g = glass[pix, ch]
                     glass[pix, ch] = g + (lead[ch] - g) * cov
+
+
+@_jit
+def _glass_rows(first, count, cell, a, b, colors, row_start, y0, y1, w_out, glass):
+    """The glass of rows [y0, y1): :func:`shade_spans` (``a`` with rows) or
+    :func:`fill_spans` (flat ``colors``) at each span's pixels of ``glass``."""
+    channels = glass.shape[1]
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    shaded = a.shape[0] > 0
+    for r in range(y0, y1):
+        for k in range(row_start[r], row_start[r + 1]):
+            f = first[k]
+            p = r * w_out + f
+            if not shaded:
+                c = cell[k]
+                for i in range(count[k]):
+                    for ch in range(channels):
+                        glass[p + i, ch] = colors[c, ch]
+            elif channels == 3:  # unrolled (RGB), the same operations
+                a0, a1, a2 = a[k, 0], a[k, 1], a[k, 2]
+                b0, b1, b2 = b[k, 0], b[k, 1], b[k, 2]
+                for i in range(count[k]):
+                    x = np.float32(f + i) + np.float32(0.5)
+                    glass[p + i, 0] = min(max(a0 + b0 * x, zero), one)
+                    glass[p + i, 1] = min(max(a1 + b1 * x, zero), one)
+                    glass[p + i, 2] = min(max(a2 + b2 * x, zero), one)
+            else:
+                for i in range(count[k]):
+                    x = np.float32(f + i) + np.float32(0.5)
+                    for ch in range(channels):
+                        v = a[k, ch] + b[k, ch] * x
+                        glass[p + i, ch] = min(max(v, zero), one)
+
+
+@_jit
+def _lead_rows(first, count, g0, g1, cell, row_start, y0, y1, w_out, counts, nx, ny, cc, half,
+               lead, glass):  # fmt: skip
+    """:func:`lead_spans` over the spans of rows [y0, y1) of the whole ``glass``."""
+    channels = glass.shape[1]
+    cap = nx.shape[1]
+    a = np.empty(cap, np.float32)
+    b = np.empty(cap, np.float32)
+    hw = np.empty(cap, np.float32)
+    h = np.float32(0.5)
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    for r in range(y0, y1):
+        yc = r + 0.5
+        base = r * w_out
+        for k in range(row_start[r], row_start[r + 1]):
+            f = first[k]
+            end = f + count[k]
+            if g0[k] == f and g1[k] == end:
+                continue
+            ce = cell[k]
+            m = counts[ce]
+            for t in range(m):
+                a[t] = np.float32(nx[ce, t])
+                b[t] = np.float32(ny[ce, t] * yc - cc[ce, t])
+                hw[t] = np.float32(half[ce, t])
+            for piece in range(2):
+                c0 = f if piece == 0 else g1[k]
+                c1 = g0[k] if piece == 0 else end
+                for col in range(c0, c1):
+                    x = np.float32(col + 0.5)
+                    cov = -np.inf
+                    for t in range(m):
+                        d = a[t] * x + b[t]
+                        c = min(d + h, hw[t]) - max(d - h, -hw[t])
+                        if c > cov:
+                            cov = c
+                    cov = np.float32(min(max(cov, zero), one))
+                    pix = base + col
+                    for ch in range(channels):
+                        g = glass[pix, ch]
+                        glass[pix, ch] = g + (lead[ch] - g) * cov
+
+
+@_pjit
+def draw_rows(row_start, first, count, cell, a, b, colors, tie_pixel, tie_color, tie_cell,
+              alpha, g0, g1, counts, nx, ny, cc, half, lead, glass, alpha_out):  # fmt: skip
+    """Every output row as :func:`vitrail._render._draw_band` draws it: the glass of its
+    spans (Gouraud from ``a``, ``b`` (S, C), or flat ``colors`` when they are (0, C)), its
+    tie pixels, the lead (:func:`lead_spans` with ``g0``, ``g1``; none when (0,)), and the
+    opacity (``alpha`` (N,); none when (0,)).  ``glass`` is (H_out * W_out, C),
+    ``alpha_out`` (H_out * W_out,) or unused, ``row_start`` (H_out + 1,) indexes the spans
+    of each row.  Blocks of rows run in parallel; each pixel is drawn by one thread, with
+    the numpy code's very float32 operations, so the thread count changes nothing."""
+    height = row_start.shape[0] - 1
+    w_out = glass.shape[0] // max(height, 1)
+    block = 8
+    for blk in _prange((height + block - 1) // block):
+        y0 = blk * block
+        y1 = min(y0 + block, height)
+        _glass_rows(first, count, cell, a, b, colors, row_start, y0, y1, w_out, glass)
+        t0 = np.searchsorted(tie_pixel, y0 * w_out)
+        t1 = np.searchsorted(tie_pixel, y1 * w_out)
+        for t in range(t0, t1):
+            for ch in range(glass.shape[1]):
+                glass[tie_pixel[t], ch] = tie_color[t, ch]
+        if g0.shape[0] > 0:
+            _lead_rows(first, count, g0, g1, cell, row_start, y0, y1, w_out, counts, nx, ny,
+                       cc, half, lead, glass)  # fmt: skip
+        if alpha.shape[0] > 0:
+            for r in range(y0, y1):
+                for k in range(row_start[r], row_start[r + 1]):
+                    p = r * w_out + first[k]
+                    v = alpha[cell[k]]
+                    for i in range(count[k]):
+                        alpha_out[p + i] = v
+            for t in range(t0, t1):
+                alpha_out[tie_pixel[t]] = alpha[tie_cell[t]]
 
 
 @_jit

@@ -24,6 +24,10 @@ input), then drawn in bands of rows by three passes:
 
 Widths are in input pixels and scale with the output.  Lead takes the opacity of the cell
 it lies in, so transparent parts of the image stay transparent.
+
+With numba (:mod:`vitrail._kernels`) the passes are compiled loops over the cells and
+rows, with the numpy code's very operations, so the pixels are the same bit for bit; the
+rows are then drawn all at once, in place, blocks of rows on numba's threads.
 """
 
 from __future__ import annotations
@@ -162,6 +166,9 @@ def render_mosaic(
     h_out, w_out = raster.out_shape
     out = np.empty((h_out, w_out, colors.shape[1]), np.float32)
     alpha_out = None if pattern.alpha is None else np.empty((h_out, w_out), np.float32)
+    if _kernels.AVAILABLE:  # no temporaries: every row at once, in place
+        _draw_rows(raster, plan, out, alpha_out)
+        return out, alpha_out
     band = max(1, _BAND_PIXELS // w_out)
     for r0 in range(0, h_out, band):
         _draw_band(raster, plan, r0, min(r0 + band, h_out), out, alpha_out)
@@ -198,6 +205,26 @@ class _Plan:
     half: np.ndarray  # (N, V) lead half-width of each cell edge, output px
     glass_runs: tuple[np.ndarray, np.ndarray] | None  # per span, no-lead columns [g0, g1)
     lead: np.ndarray  # (C,) float32 lead colour
+
+
+def _draw_rows(raster: Raster, plan: _Plan, out, alpha_out) -> None:
+    """:func:`_draw_band` for all rows at once, compiled (:func:`_kernels.draw_rows`)."""
+    pattern, spans, ties = raster.pattern, plan.spans, plan.ties
+    h_out, w_out = raster.out_shape
+    c = pattern.colors.shape[1]
+    row_start = np.searchsorted(spans.row, np.arange(h_out + 1))
+    none = np.zeros((0, c), np.float32)
+    no_run = np.zeros(0, np.int64)
+    g0, g1 = plan.glass_runs if plan.glass_runs is not None else (no_run, no_run)
+    nx, ny, cc = raster.lead_lines()
+    _kernels.draw_rows(
+        row_start, spans.first, spans.count, spans.cell,
+        spans.a if plan.shaded else none, spans.b if plan.shaded else none,
+        pattern.colors, ties.pixel, np.asarray(ties.color, np.float32), ties.cell,
+        np.zeros(0, np.float32) if alpha_out is None else pattern.alpha, g0, g1,
+        raster.counts, nx, ny, cc, plan.half, plan.lead, out.reshape(h_out * w_out, c),
+        np.zeros(0, np.float32) if alpha_out is None else alpha_out.reshape(-1),
+    )  # fmt: skip
 
 
 def _draw_band(raster: Raster, plan: _Plan, r0: int, r1: int, out, alpha_out) -> None:
