@@ -148,6 +148,12 @@ def tie_pixels(raster: Raster, spans: Spans, corner, colors) -> Ties:
     h_out, w_out = raster.out_shape
     v, valid, nxt = raster.vertices, raster.valid, raster.nxt
     across = raster.diagram.across
+    if _kernels.AVAILABLE:  # the same pairs, cell by cell (numba)
+        pix, cand = _kernels.tie_candidates(
+            v, np.asarray(raster.counts, np.int64), np.ascontiguousarray(across, np.int64),
+            h_out, w_out, TIE,
+        )  # fmt: skip
+        return _nearest_candidate(raster, pix, cand, corner, colors)
     pix_list, cand_list = [], []
     # Vertices on pixel centres: every cell that has the vertex is a candidate.
     px = v[..., 0] - 0.5
@@ -180,6 +186,12 @@ def tie_pixels(raster: Raster, spans: Spans, corner, colors) -> Ties:
             cand_list.append(cells[ok])
     pix = np.concatenate(pix_list)
     cand = np.concatenate(cand_list)
+    return _nearest_candidate(raster, pix, cand, corner, colors)
+
+
+def _nearest_candidate(raster: Raster, pix, cand, corner, colors) -> Ties:
+    """The tie rule over candidate (pixel, cell) pairs: per pixel, the nearest cell."""
+    w_out = raster.out_shape[1]
     if len(pix) == 0:
         return Ties(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 1)))
     # Nearest candidate, ties to the lowest index, from exact distances.

@@ -11,11 +11,11 @@ They serve :mod:`vitrail._voronoi` (``nearest_labels``),
 and ``pixel_errors``, no longer called) and the renderer:
 :mod:`vitrail._diagram` (``nearest_first``, ``voronoi_cells``, ``shared_edges``,
 ``polygon_lines``, ``clip_polygons``), :mod:`vitrail._raster` (``scan_edges``),
-:mod:`vitrail._cells` (``sort_spans``), :mod:`vitrail._render` (``corner_exponents``,
-``corner_weights``, ``shade_spans``, ``fill_spans``) and :mod:`vitrail._lead`
-(``edge_half_widths``, ``inset_runs``, ``lead_spans``).  Each of those keeps its numpy
-code and asks :data:`AVAILABLE` which to run.  They stay in one module rather than beside
-the modules they serve, on purpose:
+:mod:`vitrail._cells` (``sort_spans``, ``tie_candidates``), :mod:`vitrail._render`
+(``corner_exponents``, ``corner_weights``, ``draw_rows``)
+and :mod:`vitrail._lead` (``edge_half_widths``, ``inset_runs``).  Each of those keeps its
+numpy code and asks :data:`AVAILABLE` which to run.  They stay in one module rather than
+beside the modules they serve, on purpose:
 
 * one place chooses compiled or numpy (numba present, new enough, ``VITRAIL_NUMBA`` not
   0): the tests switch every kernel off at once with ``monkeypatch.setattr(_kernels,
@@ -186,8 +186,6 @@ __all__ = [
     "estimate_moves",
     "scan_edges",
     "clip_polygons",
-    "shade_spans",
-    "fill_spans",
     "nearest_first",
     "voronoi_cells",
     "shared_edges",
@@ -196,8 +194,8 @@ __all__ = [
     "corner_exponents",
     "corner_weights",
     "sort_spans",
+    "tie_candidates",
     "inset_runs",
-    "lead_spans",
     "draw_rows",
     "second_nearest",
     "insertion_sums",
@@ -1315,50 +1313,6 @@ def clip_polygons(sub, lab, cnt, normal, offset, label, on_line, out, out_lab, n
 
 
 @_jit
-def shade_spans(first, count, a, b, glass):
-    """Gouraud glass of consecutive spans into ``glass`` ((pixels, C) float32, the spans'
-    pixels in order): ``clip(a + b * (column + 0.5), 0, 1)`` in float32, with the very
-    operations of :func:`vitrail._render._draw_band`'s numpy code."""
-    channels = glass.shape[1]
-    zero = np.float32(0.0)
-    one = np.float32(1.0)
-    p = 0
-    if channels == 3:  # the same, unrolled (RGB): about twice as fast
-        for k in range(first.shape[0]):
-            a0, a1, a2 = a[k, 0], a[k, 1], a[k, 2]
-            b0, b1, b2 = b[k, 0], b[k, 1], b[k, 2]
-            f = first[k]
-            for i in range(count[k]):
-                x = np.float32(f + i) + np.float32(0.5)
-                glass[p, 0] = min(max(a0 + b0 * x, zero), one)
-                glass[p, 1] = min(max(a1 + b1 * x, zero), one)
-                glass[p, 2] = min(max(a2 + b2 * x, zero), one)
-                p += 1
-        return
-    for k in range(first.shape[0]):
-        for i in range(count[k]):
-            x = np.float32(first[k] + i) + np.float32(0.5)
-            for ch in range(channels):
-                v = a[k, ch] + b[k, ch] * x
-                glass[p, ch] = min(max(v, zero), one)
-            p += 1
-
-
-@_jit
-def fill_spans(count, cell, colors, glass):
-    """Flat colours of consecutive spans into ``glass`` ((pixels, C), the spans' pixels in
-    order): ``np.repeat(colors[cell], count, axis=0)`` in place."""
-    channels = glass.shape[1]
-    p = 0
-    for k in range(count.shape[0]):
-        c = cell[k]
-        for _ in range(count[k]):
-            for ch in range(channels):
-                glass[p, ch] = colors[c, ch]
-            p += 1
-
-
-@_jit
 def _numpy_sum(a, n):
     """``a[:n].sum()`` (float64) in numpy's order, as its add.reduce runs along a contiguous
     axis: 0.0 plus the pairwise sum (one by one below 8 values, else 8 partial sums, then
@@ -1978,6 +1932,61 @@ def sort_spans(offset, r0, rows, xl, xr, height, width, centres, sx, sy, al, ar)
 
 
 @_jit
+def _near_int(x, tie):
+    """Whether ``x`` lies within ``tie`` of an integer (as ``|x - round(x)| < tie``)."""
+    return abs(x - float(round(x))) < tie
+
+
+@_jit
+def tie_candidates(vertices, counts, across, height, width, tie):
+    """The candidate (pixel, cell) pairs of :func:`vitrail._cells.tie_pixels`, with its
+    very tests: every cell's vertices on a pixel centre, and on each horizontal edge on a
+    row of centres (running right to left), the cells on both sides at each centre."""
+    pix = np.empty(16, np.int64)
+    cand = np.empty(16, np.int64)
+    m = 0
+    for i in range(counts.shape[0]):
+        k = counts[i]
+        for t in range(k):
+            px = vertices[i, t, 0] - 0.5
+            py = vertices[i, t, 1] - 0.5
+            if _near_int(px, tie) and _near_int(py, tie):
+                col = round(px)
+                row = round(py)
+                if 0 <= col < width and 0 <= row < height:
+                    pix = _room(pix, m, m + 1)
+                    cand = _room(cand, m, m + 1)
+                    pix[m] = row * width + col
+                    cand[m] = i
+                    m += 1
+        for t in range(k):
+            j = across[i, t]
+            if j < 0:
+                continue
+            tn = t + 1 if t + 1 < k else 0
+            ax = vertices[i, t, 0]
+            ay = vertices[i, t, 1]
+            bx = vertices[i, tn, 0]
+            by = vertices[i, tn, 1]
+            if not (abs(ay - by) < tie and _near_int(ay - 0.5, tie) and bx < ax):
+                continue
+            r = round(ay - 0.5)
+            c0 = np.int64(math.ceil(bx - 0.5 + tie))
+            c1 = np.int64(math.floor(ax - 0.5 - tie)) + 1
+            if not 0 <= r < height:
+                continue
+            for col in range(max(c0, 0), min(c1, width)):
+                pix = _room(pix, m, m + 2)
+                cand = _room(cand, m, m + 2)
+                pix[m] = r * width + col
+                cand[m] = i
+                pix[m + 1] = r * width + col
+                cand[m + 1] = j
+                m += 2
+    return pix[:m].copy(), cand[:m].copy()
+
+
+@_jit
 def _scan_polygon(poly, c, height, xl, xr):
     """:func:`scan_edges` for the one polygon ``poly[:c]`` (fewer than 3 vertices: none),
     span ends into ``xl``/``xr`` from index 0; returns its first row and row count."""
@@ -2075,56 +2084,11 @@ def inset_runs(vertices, counts, inward, line_offset, half, height, on_line, off
 
 
 @_jit
-def lead_spans(first, count, g0, g1, row, cell, r0, w_out, counts, nx, ny, cc, half, lead,
-               glass):  # fmt: skip
-    """The lead of :func:`vitrail._lead.draw_lead` over spans (band rows from ``r0``):
-    each span's pixels outside its pure-glass run [g0, g1) get the coverage and blend of
-    the numpy code: per pixel, the largest over the cell's edges of the overlap of its
-    one-pixel box with the band of half-width ``half`` along the edge (normal ``nx, ny``,
-    offset ``cc``), clipped to [0, 1], then the blend, with its very float32 operations."""
-    channels = glass.shape[1]
-    cap = nx.shape[1]
-    a = np.empty(cap, np.float32)
-    b = np.empty(cap, np.float32)
-    hw = np.empty(cap, np.float32)
-    h = np.float32(0.5)
-    zero = np.float32(0.0)
-    one = np.float32(1.0)
-    for k in range(first.shape[0]):
-        f = first[k]
-        end = f + count[k]
-        if g0[k] == f and g1[k] == end:
-            continue
-        ce = cell[k]
-        m = counts[ce]
-        yc = row[k] + 0.5
-        for t in range(m):
-            a[t] = np.float32(nx[ce, t])
-            b[t] = np.float32(ny[ce, t] * yc - cc[ce, t])
-            hw[t] = np.float32(half[ce, t])
-        base = (row[k] - r0) * w_out
-        for piece in range(2):
-            c0 = f if piece == 0 else g1[k]
-            c1 = g0[k] if piece == 0 else end
-            for col in range(c0, c1):
-                x = np.float32(col + 0.5)
-                cov = -np.inf
-                for t in range(m):
-                    d = a[t] * x + b[t]
-                    c = min(d + h, hw[t]) - max(d - h, -hw[t])
-                    if c > cov:
-                        cov = c
-                cov = np.float32(min(max(cov, zero), one))
-                pix = base + col
-                for ch in range(channels):
-                    g = glass[pix, ch]
-                    glass[pix, ch] = g + (lead[ch] - g) * cov
-
-
-@_jit
 def _glass_rows(first, count, cell, a, b, colors, row_start, y0, y1, w_out, glass):
-    """The glass of rows [y0, y1): :func:`shade_spans` (``a`` with rows) or
-    :func:`fill_spans` (flat ``colors``) at each span's pixels of ``glass``."""
+    """The glass of rows [y0, y1) at each span's pixels of ``glass``: Gouraud,
+    ``clip(a + b * (column + 0.5), 0, 1)`` in float32 (``a`` with rows), or the flat
+    ``colors`` of the cells, with the very operations of
+    :func:`vitrail._render._draw_band`'s numpy code."""
     channels = glass.shape[1]
     zero = np.float32(0.0)
     one = np.float32(1.0)
@@ -2157,7 +2121,12 @@ def _glass_rows(first, count, cell, a, b, colors, row_start, y0, y1, w_out, glas
 @_jit
 def _lead_rows(first, count, g0, g1, cell, row_start, y0, y1, w_out, counts, nx, ny, cc, half,
                lead, glass):  # fmt: skip
-    """:func:`lead_spans` over the spans of rows [y0, y1) of the whole ``glass``."""
+    """The lead of :func:`vitrail._lead.draw_lead` over the spans of rows [y0, y1) of the
+    whole ``glass``: each span's pixels outside its pure-glass run [g0, g1) get the
+    coverage of the numpy code (per pixel, the largest over the cell's edges of the
+    overlap of its one-pixel box with the band of half-width ``half`` along the edge,
+    normal ``nx, ny``, offset ``cc``, clipped to [0, 1]) and its blend, with its very
+    float32 operations."""
     channels = glass.shape[1]
     cap = nx.shape[1]
     a = np.empty(cap, np.float32)
@@ -2203,7 +2172,7 @@ def draw_rows(row_start, first, count, cell, a, b, colors, tie_pixel, tie_color,
               alpha, g0, g1, counts, nx, ny, cc, half, lead, glass, alpha_out):  # fmt: skip
     """Every output row as :func:`vitrail._render._draw_band` draws it: the glass of its
     spans (Gouraud from ``a``, ``b`` (S, C), or flat ``colors`` when they are (0, C)), its
-    tie pixels, the lead (:func:`lead_spans` with ``g0``, ``g1``; none when (0,)), and the
+    tie pixels, the lead (:func:`_lead_rows` with ``g0``, ``g1``; none when (0,)), and the
     opacity (``alpha`` (N,); none when (0,)).  ``glass`` is (H_out * W_out, C),
     ``alpha_out`` (H_out * W_out,) or unused, ``row_start`` (H_out + 1,) indexes the spans
     of each row.  Blocks of rows run in parallel; each pixel is drawn by one thread, with

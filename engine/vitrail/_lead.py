@@ -108,18 +108,10 @@ def draw_lead(
 
     ``half`` is :func:`half_widths` in output pixels, ``runs`` :func:`glass_runs` and
     ``lead`` the ``(C,) float32`` lead colour; ``glass`` is the band's
-    ``(rows * W_out, C) float32`` glass.  numba's :func:`vitrail._kernels.lead_spans`
-    does it when available, with the very float32 operations of the numpy code below.
+    ``(rows * W_out, C) float32`` glass.  This is the numpy code; with numba,
+    :func:`vitrail._kernels.draw_rows` draws the lead with its very float32 operations.
     """
     w_out = raster.out_shape[1]
-    if _kernels.AVAILABLE:
-        nx, ny, cc = raster.lead_lines()
-        _kernels.lead_spans(
-            spans.first[s0:s1], spans.count[s0:s1], runs[0][s0:s1], runs[1][s0:s1],
-            spans.row[s0:s1], spans.cell[s0:s1], r0, w_out, raster.counts, nx, ny, cc, half,
-            lead, glass,
-        )  # fmt: skip
-        return
     g0, g1 = runs[0][s0:s1], runs[1][s0:s1]
     f = spans.first[s0:s1]
     end = f + spans.count[s0:s1]

@@ -228,7 +228,7 @@ def _draw_rows(raster: Raster, plan: _Plan, out, alpha_out) -> None:
 
 
 def _draw_band(raster: Raster, plan: _Plan, r0: int, r1: int, out, alpha_out) -> None:
-    """Draw output rows [r0, r1) into ``out`` and ``alpha_out``."""
+    """Draw output rows [r0, r1) into ``out`` and ``alpha_out`` (the numpy code)."""
     pattern, spans, ties = raster.pattern, plan.spans, plan.ties
     w_out = raster.out_shape[1]
     s0, s1 = np.searchsorted(spans.row, [r0, r1])
@@ -236,15 +236,7 @@ def _draw_band(raster: Raster, plan: _Plan, r0: int, r1: int, out, alpha_out) ->
     count = spans.count[s0:s1]
     rows = r1 - r0
     c = pattern.colors.shape[1]
-    in_place = _kernels.AVAILABLE
-    if in_place:
-        glass = out[r0:r1].reshape(rows * w_out, c)  # a view: drawn in place
-        if plan.shaded:
-            a, b = spans.a[s0:s1], spans.b[s0:s1]
-            _kernels.shade_spans(spans.first[s0:s1], count, a, b, glass)
-        else:
-            _kernels.fill_spans(count, cell, pattern.colors, glass)
-    elif plan.shaded:
+    if plan.shaded:
         glass = np.repeat(spans.a[s0:s1], count, axis=0).reshape(rows, w_out, c)
         slope = np.repeat(spans.b[s0:s1], count, axis=0).reshape(rows, w_out, c)
         xs = (np.arange(w_out, dtype=np.float32) + np.float32(0.5))[None, :, None]
@@ -261,14 +253,8 @@ def _draw_band(raster: Raster, plan: _Plan, r0: int, r1: int, out, alpha_out) ->
         glass[tie_pix] = ties.color[t0:t1]
     if plan.glass_runs is not None:
         draw_lead(raster, spans, s0, s1, r0, plan.half, plan.glass_runs, plan.lead, glass)
-    if not in_place:
-        out[r0:r1] = glass.reshape(rows, w_out, c)
-    if alpha_out is not None and in_place:
-        alpha = alpha_out[r0:r1].reshape(rows * w_out, 1)
-        _kernels.fill_spans(count, cell, pattern.alpha.reshape(-1, 1), alpha)
-        if len(tie_pix):
-            alpha[tie_pix, 0] = pattern.alpha[ties.cell[t0:t1]]
-    elif alpha_out is not None:
+    out[r0:r1] = glass.reshape(rows, w_out, c)
+    if alpha_out is not None:
         alpha = np.repeat(pattern.alpha[cell], count)
         if len(tie_pix):
             alpha[tie_pix] = pattern.alpha[ties.cell[t0:t1]]
