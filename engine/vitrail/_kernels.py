@@ -10,7 +10,7 @@ They serve :mod:`vitrail._voronoi` (``nearest_labels``),
 ``keep_pairs``, which replace ``second_nearest``, ``insertion_sums``, ``cell_candidates``
 and ``pixel_errors``, no longer called) and the renderer:
 :mod:`vitrail._diagram` (``nearest_first``, ``voronoi_cells``, ``shared_edges``,
-``polygon_lines``, ``clip_polygons``), :mod:`vitrail._raster` (``scan_edges``),
+``polygon_lines``, ``clip_polygons``), :mod:`vitrail._raster` (``scan_rows``, ``scan_edges``),
 :mod:`vitrail._cells` (``sort_spans``, ``tie_candidates``), :mod:`vitrail._render`
 (``corner_exponents``, ``corner_weights``, ``draw_rows``)
 and :mod:`vitrail._lead` (``edge_half_widths``, ``inset_runs``).  Each of those keeps its
@@ -184,6 +184,7 @@ __all__ = [
     "nearest_labels",
     "cell_sums",
     "estimate_moves",
+    "scan_rows",
     "scan_edges",
     "clip_polygons",
     "nearest_first",
@@ -1242,14 +1243,34 @@ def greedy_colouring(order, ptr, nbrs, color):
 
 
 @_jit
+def scan_rows(vertices, counts, height, r0, rows):
+    """The first row and row count of each convex polygon, as
+    :func:`vitrail._raster.scan_convert` has them: the rows whose centre is in
+    [y_min, y_max), none for fewer than 3 vertices."""
+    for i in range(counts.shape[0]):
+        ymin = 0.0
+        ymax = 0.0
+        if counts[i] >= 3:
+            ymin = np.inf
+            ymax = -np.inf
+            for t in range(counts[i]):
+                ymin = min(ymin, vertices[i, t, 1])
+                ymax = max(ymax, vertices[i, t, 1])
+        r0[i] = np.int64(min(max(np.ceil(ymin - 0.5), 0.0), float(height)))
+        r1 = np.int64(min(max(np.ceil(ymax - 0.5), 0.0), float(height)))
+        rows[i] = max(r1 - r0[i], 0)
+
+
+@_pjit
 def scan_edges(vertices, counts, height, offset, r0, corner, xl, xr, al, ar):
     """The span ends of convex polygons at pixel-centre rows, edge by edge: the loop of
     :func:`vitrail._raster.scan_convert` (see there), with its very operations, edges in
     its order (polygon, then slot), so a slot two edges reach gets the same last value.
-    ``corner`` (N, V, C) corner colours, or (0, V, C) for none (``al``, ``ar`` unused)."""
+    ``corner`` (N, V, C) corner colours, or (0, V, C) for none (``al``, ``ar`` unused).
+    Polygons run in parallel, each on its own slots."""
     shade = corner.shape[0] > 0
     channels = corner.shape[2]
-    for i in range(counts.shape[0]):
+    for i in _prange(counts.shape[0]):
         m = counts[i]
         if m < 3:
             continue
@@ -1428,31 +1449,38 @@ def _room(buf, used, need):
     return grown
 
 
-@_jit
+@_pjit
 def nearest_first(sites, cand):
     """``cand`` (N, K) sorted per row by distance from the row's site, stably, padding (-1)
-    last: :func:`vitrail._diagram._candidates`' sort, with its very ``hypot``."""
+    last: :func:`vitrail._diagram._candidates`' sort, with its very ``hypot``.  Blocks of
+    rows run in parallel."""
     n, k = cand.shape
     out = np.empty((n, k), np.int64)
-    dist = np.empty(k)
-    for i in range(n):
-        m = 0
-        for q in range(k):
-            j = cand[i, q]
-            s = max(j, 0)
-            d = math.hypot(sites[s, 0] - sites[i, 0], sites[s, 1] - sites[i, 1])
-            if j < 0:
-                d = np.inf
-            # Insertion: after every equal distance, so equal ones keep their order.
-            p = m
-            while p > 0 and dist[p - 1] > d:
-                dist[p] = dist[p - 1]
-                out[i, p] = out[i, p - 1]
-                p -= 1
-            dist[p] = d
-            out[i, p] = j
-            m += 1
+    block = 256
+    for blk in _prange((n + block - 1) // block):
+        dist = np.empty(k)
+        for i in range(blk * block, min(blk * block + block, n)):
+            _sort_by_distance(sites, cand, i, dist, out)
     return out
+
+
+@_jit
+def _sort_by_distance(sites, cand, i, dist, out):
+    """Row ``i`` of :func:`nearest_first` (insertion sort: K is small)."""
+    for q in range(cand.shape[1]):
+        j = cand[i, q]
+        s = max(j, 0)
+        d = math.hypot(sites[s, 0] - sites[i, 0], sites[s, 1] - sites[i, 1])
+        if j < 0:
+            d = np.inf
+        # Insertion: after every equal distance, so equal ones keep their order.
+        p = q
+        while p > 0 and dist[p - 1] > d:
+            dist[p] = dist[p - 1]
+            out[i, p] = out[i, p - 1]
+            p -= 1
+        dist[p] = d
+        out[i, p] = j
 
 
 @_pjit

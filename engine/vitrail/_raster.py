@@ -94,6 +94,23 @@ def scan_convert(vertices, counts, height, corner):
     ``offset`` of its first row, first row ``r0`` and row count, and per slot the span
     ends ``xl``, ``xr`` and, with ``corner`` colours, the colours at those ends.
     """
+    if _kernels.AVAILABLE:
+        counts = np.asarray(counts, np.int64)
+        r0 = np.empty(len(counts), np.int64)
+        rows = np.empty(len(counts), np.int64)
+        _kernels.scan_rows(vertices, counts, height, r0, rows)
+        offset = np.cumsum(rows) - rows
+        total = int(rows.sum())
+        shade = corner is not None
+        xl = np.zeros(total)
+        xr = np.zeros(total)
+        al = np.zeros((total if shade else 0, corner.shape[2] if shade else 1))
+        ar = np.zeros_like(al)
+        none = np.zeros((0, vertices.shape[1], 1))
+        _kernels.scan_edges(
+            vertices, counts, height, offset, r0, corner if shade else none, xl, xr, al, ar
+        )
+        return offset, r0, rows, xl, xr, (al if shade else None), (ar if shade else None)
     valid, nxt = polygon_slots(counts, vertices.shape[1])
     y = vertices[..., 1]
     ymin = np.where(valid, y, np.inf).min(axis=1)
@@ -107,16 +124,6 @@ def scan_convert(vertices, counts, height, corner):
     total = int(rows.sum())
     xl = np.zeros(total)
     xr = np.zeros(total)
-    if _kernels.AVAILABLE:
-        shade = corner is not None
-        al = np.zeros((total if shade else 0, corner.shape[2] if shade else 1))
-        ar = np.zeros_like(al)
-        none = np.zeros((0, vertices.shape[1], 1))
-        _kernels.scan_edges(
-            vertices, np.asarray(counts, np.int64), height, offset, r0,
-            corner if shade else none, xl, xr, al, ar,
-        )  # fmt: skip
-        return offset, r0, rows, xl, xr, (al if shade else None), (ar if shade else None)
     ci, ti = np.nonzero(valid & ~empty[:, None])
     tn = nxt[ci, ti]
     x0, y0 = vertices[ci, ti, 0], vertices[ci, ti, 1]
