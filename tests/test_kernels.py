@@ -532,8 +532,8 @@ def test_compiled_render_gives_the_numpy_pixels(kind, seed, scale):
 @needs_numba
 @pytest.mark.parametrize("kind", ["random", "ring"])
 def test_compiled_render_is_the_same_on_any_thread_count(kind):
-    # The diagram, the span sort, the glass runs and the drawing run blocks of cells or
-    # rows on numba's threads, each on its own: one thread or more, the same pixels.
+    # The diagram, the span sort, the glass runs and the drawing run pieces of cells or
+    # rows on several threads, each on its own: one thread or more, the same pixels.
     from vitrail._render import render_mosaic
 
     pattern = _render_case(kind, 3, 3, alpha=True)
@@ -550,18 +550,16 @@ def test_compiled_render_is_the_same_on_any_thread_count(kind):
 
 @needs_numba
 def test_cells_that_need_more_room_are_clipped_again_with_more():
-    # voronoi_cells gives each cell room for 4 + K vertices; with less, the cells are
-    # clipped again with twice the room until they fit, and come out the same.
-    from vitrail._diagram import _MERGE, _ON_LINE, _PAD, _candidates
+    # Each cell gets room for 4 + K vertices; with less, the cells are clipped again with
+    # twice the room until they fit, and come out the same.
+    from vitrail._diagram import _candidates, _clipped_cells
 
     pattern = _render_case("ring", 0)
     sites = pattern.centres
     cand = _candidates(sites)
-    h, w = pattern.shape
-    args = (sites, cand, float(w), float(h), _ON_LINE, _MERGE, _PAD)
-    wide = _kernels.voronoi_cells(*args, 4 + cand.shape[1])
+    wide = _clipped_cells(sites, cand, pattern.shape)
     assert wide[2].max() == 20
-    _assert_same(_kernels.voronoi_cells(*args, 1), wide)
+    _assert_same(_clipped_cells(sites, cand, pattern.shape, room=1), wide)
 
 
 @needs_numba

@@ -57,15 +57,8 @@ def cell_spans(raster: Raster, corner: np.ndarray | None) -> Spans:
     h_out, w_out = raster.out_shape
     scan = scan_convert(raster.vertices, raster.counts, h_out, corner)
     offset, r0, rows, xl, xr, al, ar = scan
-    if _kernels.AVAILABLE:  # the same steps, row by row (numba)
-        none = np.zeros((0, 1))
-        cell, row, slot, xl, xr, first, count, a, b = _kernels.sort_spans(
-            offset, r0, rows, xl, xr, h_out, w_out, raster.pattern.centres, raster.sx,
-            raster.sy, none if al is None else al, none if ar is None else ar,
-        )  # fmt: skip
-        if corner is None:
-            a = b = None
-        return Spans(cell, row, xl, xr, first, count, slot, a, b, offset, r0, rows)
+    if _kernels.AVAILABLE:  # the same steps, row by row (numba), pieces of rows on threads
+        return _sorted_spans(raster, scan, corner)
     n = len(raster.counts)
     cell = np.repeat(np.arange(n), rows)
     slot = np.arange(len(cell))
@@ -98,6 +91,36 @@ def cell_spans(raster: Raster, corner: np.ndarray | None) -> Spans:
         r0=r0,
         rows=rows,
     )
+
+
+def _sorted_spans(raster: Raster, scan, corner) -> Spans:
+    """:func:`cell_spans` compiled: :func:`vitrail._kernels.bucket_spans`, then
+    :func:`vitrail._kernels.sort_rows` on pieces of rows."""
+    h_out, w_out = raster.out_shape
+    offset, r0, rows, xl, xr, al, ar = scan
+    start, slot, cell = _kernels.bucket_spans(offset, r0, rows, xl, xr, h_out)
+    total = len(slot)
+    shade = corner is not None
+    channels = corner.shape[2] if shade else 1
+    none = np.zeros((0, 1))
+    row = np.empty(total, np.int64)
+    first = np.empty(total, np.int64)
+    count = np.empty(total, np.int64)
+    s_xl = np.empty(total)
+    s_xr = np.empty(total)
+    a = np.empty((total if shade else 0, channels), np.float32)
+    b = np.empty_like(a)
+    centres = raster.pattern.centres
+
+    def sort(lo: int, hi: int) -> None:
+        _kernels.sort_rows(
+            lo, hi, start, slot, cell, xl, xr, w_out, centres, raster.sx, raster.sy,
+            al if shade else none, ar if shade else none, row, first, count, s_xl, s_xr, a, b,
+        )  # fmt: skip
+
+    _kernels.in_parallel(sort, h_out)
+    a, b = (a, b) if shade else (None, None)
+    return Spans(cell, row, s_xl, s_xr, first, count, slot, a, b, offset, r0, rows)
 
 
 def _pixel_runs(raster: Raster, cell, row, xl):

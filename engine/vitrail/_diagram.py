@@ -174,10 +174,7 @@ def voronoi_diagram(sites: np.ndarray, shape: tuple[int, int]) -> Diagram:
     ).copy()
     counts = np.full(n, 4, np.int64)
     if _kernels.AVAILABLE:  # the same steps, cell by cell (numba)
-        room = 4 + candidates.shape[1]  # vertices per cell: each clip adds one at most
-        vertices, across, counts = _kernels.voronoi_cells(
-            sites, candidates, float(w), float(h), _ON_LINE, _MERGE, _PAD, room
-        )
+        vertices, across, counts = _clipped_cells(sites, candidates, (h, w))
         edges, edge_points = _shared_edges(vertices, across, counts)
         return Diagram((h, w), sites, vertices, counts, across, edges, edge_points)
     for k in range(candidates.shape[1]):
@@ -194,6 +191,38 @@ def voronoi_diagram(sites: np.ndarray, shape: tuple[int, int]) -> Diagram:
     vertices, across, counts = _merge_close(vertices, across, counts)
     edges, edge_points = _shared_edges(vertices, across, counts)
     return Diagram((h, w), sites, vertices, counts, across, edges, edge_points)
+
+
+def _clipped_cells(sites, candidates, shape, room=None):
+    """The cells clipped by their candidates and merged, compiled, pieces of cells on
+    :func:`vitrail._kernels.threads` threads: ``vertices``, ``across``, ``counts`` as the
+    numpy steps of :func:`voronoi_diagram` make them.  Each cell gets ``room`` vertex slots
+    (default 4 + K: a clip adds at most one vertex); when one needs more, all are clipped
+    again with twice the room."""
+    room = 4 + candidates.shape[1] if room is None else max(int(room), 1)
+    while True:
+        poly, lab, counts = _clip_cells(sites, candidates, shape, room)
+        if counts.max(initial=0) <= room:
+            vertices, across = _kernels.pad_polygons(poly, lab, counts, _PAD)
+            return vertices, across, counts
+        room *= 2
+
+
+def _clip_cells(sites, candidates, shape, room):
+    """One try of :func:`_clipped_cells`: ``(N, room)`` polygons, labels and counts."""
+    h, w = shape
+    n = len(sites)
+    poly = np.empty((n, room, 2))
+    lab = np.empty((n, room), np.int64)
+    counts = np.zeros(n, np.int64)
+
+    def clip(lo: int, hi: int) -> None:
+        _kernels.voronoi_cells(
+            lo, hi, sites, candidates, float(w), float(h), _ON_LINE, _MERGE, poly, lab, counts
+        )
+
+    _kernels.in_parallel(clip, n)
+    return poly, lab, counts
 
 
 def _candidates(sites: np.ndarray) -> np.ndarray:

@@ -9,13 +9,13 @@ They serve :mod:`vitrail._voronoi` (``nearest_labels``),
 ``deletion_slots``, ``deletion_sums``, ``insertion_sums_in``, ``insertion_sums_parallel``,
 ``keep_pairs``, which replace ``second_nearest``, ``insertion_sums``, ``cell_candidates``
 and ``pixel_errors``, no longer called) and the renderer:
-:mod:`vitrail._diagram` (``nearest_first``, ``voronoi_cells``, ``shared_edges``,
-``polygon_lines``, ``clip_polygons``), :mod:`vitrail._raster` (``scan_rows``, ``scan_edges``),
-:mod:`vitrail._cells` (``sort_spans``, ``tie_candidates``), :mod:`vitrail._render`
-(``corner_exponents``, ``corner_weights``, ``draw_rows``)
-and :mod:`vitrail._lead` (``edge_half_widths``, ``inset_runs``).  Each of those keeps its
-numpy code and asks :data:`AVAILABLE` which to run.  They stay in one module rather than
-beside the modules they serve, on purpose:
+:mod:`vitrail._diagram` (``nearest_first``, ``voronoi_cells``, ``pad_polygons``,
+``shared_edges``, ``polygon_lines``, ``clip_polygons``), :mod:`vitrail._raster`
+(``scan_rows``, ``scan_edges``), :mod:`vitrail._cells` (``bucket_spans``, ``sort_rows``,
+``tie_candidates``), :mod:`vitrail._render` (``corner_exponents``, ``corner_weights``,
+``draw_rows``) and :mod:`vitrail._lead` (``edge_half_widths``, ``inset_rows``,
+``glass_columns``).  Each of those keeps its numpy code and asks :data:`AVAILABLE` which
+to run.  They stay in one module rather than beside the modules they serve, on purpose:
 
 * one place chooses compiled or numpy (numba present, new enough, ``VITRAIL_NUMBA`` not
   0): the tests switch every kernel off at once with ``monkeypatch.setattr(_kernels,
@@ -189,14 +189,17 @@ __all__ = [
     "clip_polygons",
     "nearest_first",
     "voronoi_cells",
+    "pad_polygons",
     "shared_edges",
     "edge_half_widths",
     "polygon_lines",
     "corner_exponents",
     "corner_weights",
-    "sort_spans",
+    "bucket_spans",
+    "sort_rows",
     "tie_candidates",
-    "inset_runs",
+    "inset_rows",
+    "glass_columns",
     "draw_rows",
     "second_nearest",
     "insertion_sums",
@@ -1261,16 +1264,15 @@ def scan_rows(vertices, counts, height, r0, rows):
         rows[i] = max(r1 - r0[i], 0)
 
 
-@_pjit
+@_jit
 def scan_edges(vertices, counts, height, offset, r0, corner, xl, xr, al, ar):
     """The span ends of convex polygons at pixel-centre rows, edge by edge: the loop of
     :func:`vitrail._raster.scan_convert` (see there), with its very operations, edges in
     its order (polygon, then slot), so a slot two edges reach gets the same last value.
-    ``corner`` (N, V, C) corner colours, or (0, V, C) for none (``al``, ``ar`` unused).
-    Polygons run in parallel, each on its own slots."""
+    ``corner`` (N, V, C) corner colours, or (0, V, C) for none (``al``, ``ar`` unused)."""
     shade = corner.shape[0] > 0
     channels = corner.shape[2]
-    for i in _prange(counts.shape[0]):
+    for i in range(counts.shape[0]):
         m = counts[i]
         if m < 3:
             continue
@@ -1449,18 +1451,15 @@ def _room(buf, used, need):
     return grown
 
 
-@_pjit
+@_jit
 def nearest_first(sites, cand):
     """``cand`` (N, K) sorted per row by distance from the row's site, stably, padding (-1)
-    last: :func:`vitrail._diagram._candidates`' sort, with its very ``hypot``.  Blocks of
-    rows run in parallel."""
+    last: :func:`vitrail._diagram._candidates`' sort, with its very ``hypot``."""
     n, k = cand.shape
     out = np.empty((n, k), np.int64)
-    block = 256
-    for blk in _prange((n + block - 1) // block):
-        dist = np.empty(k)
-        for i in range(blk * block, min(blk * block + block, n)):
-            _sort_by_distance(sites, cand, i, dist, out)
+    dist = np.empty(k)
+    for i in range(n):
+        _sort_by_distance(sites, cand, i, dist, out)
     return out
 
 
@@ -1483,94 +1482,88 @@ def _sort_by_distance(sites, cand, i, dist, out):
         out[i, p] = j
 
 
-@_pjit
-def voronoi_cells(sites, candidates, width, height, on_line, merge, pad, room):
-    """Every cell of :func:`vitrail._diagram.voronoi_diagram` at once: the image rectangle
+@_jit
+def voronoi_cells(lo, hi, sites, candidates, width, height, on_line, merge, poly, lab, counts):
+    """Cells [lo, hi) of :func:`vitrail._diagram.voronoi_diagram`: the image rectangle
     clipped by the bisector of each candidate in turn, then vertices closer than
     ``merge`` to the next one dropped (:func:`vitrail._diagram._merge_close`), with the
-    numpy code's very operations.  Returns padded ``vertices``, ``across`` (``pad`` in the
-    padding), ``counts``.  Blocks of cells run in parallel, each cell on its own, into
-    ``room`` slots per cell (a clip adds at most one vertex to a convex polygon, so 4 +
-    K do; a cell that needs more has them all tried again with twice the room)."""
-    n = sites.shape[0]
+    numpy code's very operations, into ``poly``/``lab`` (N, R); ``counts[i]`` gets the
+    vertex count, more than R when the cell did not fit (then try again with more room:
+    a clip adds at most one vertex to a convex polygon, so R = 4 + K do).  Each cell on
+    its own: pieces of cells may run on several threads."""
     k_max = candidates.shape[1]
-    cap = max(room, 1)
-    block = 64
-    blocks = (n + block - 1) // block
-    while True:
-        work = max(cap, 4)
-        poly = np.empty((n, cap, 2))
-        lab = np.empty((n, cap), np.int64)
-        counts = np.zeros(n, np.int64)
-        wide = np.zeros(blocks, np.bool_)
-        for blk in _prange(blocks):
-            a = np.empty((work, 2))
-            a_lab = np.empty(work, np.int64)
-            b = np.empty((work, 2))
-            b_lab = np.empty(work, np.int64)
-            keep = np.empty(work, np.bool_)
-            for i in range(blk * block, min(blk * block + block, n)):
-                a[0, 0] = 0.0
-                a[0, 1] = 0.0
-                a[1, 0] = width
-                a[1, 1] = 0.0
-                a[2, 0] = width
-                a[2, 1] = height
-                a[3, 0] = 0.0
-                a[3, 1] = height
-                a_lab[0] = -1
-                a_lab[1] = -2
-                a_lab[2] = -3
-                a_lab[3] = -4
-                c = 4
-                for k in range(k_max):
-                    j = candidates[i, k]
-                    if j < 0:
-                        continue
-                    d0 = sites[j, 0] - sites[i, 0]
-                    d1 = sites[j, 1] - sites[i, 1]
-                    length = math.hypot(d0, d1)
-                    n0 = d0 / length
-                    n1 = d1 / length
-                    p0 = n0 * (sites[j, 0] + sites[i, 0]) * 0.5
-                    p1 = n1 * (sites[j, 1] + sites[i, 1]) * 0.5
-                    off = 0.0 + ((0.0 + p0) + p1)
-                    if 2 * c > b.shape[0]:  # a step makes at most two vertices of each
-                        a = _room(a, c, 2 * c)
-                        a_lab = _room(a_lab, c, 2 * c)
-                        b = _room(b, 0, 2 * c)
-                        b_lab = _room(b_lab, 0, 2 * c)
-                    c = _clip_step_labelled(a, a_lab, c, n0, n1, off, j, on_line, b, b_lab)
-                    a, b = b, a
-                    a_lab, b_lab = b_lab, a_lab
-                # _merge_close: drop a vertex on the next (keep all if < 3 would remain).
-                keep = _room(keep, 0, c)
-                kept = 0
-                for t in range(c):
-                    tn = t + 1 if t + 1 < c else 0
-                    keep[t] = math.hypot(a[tn, 0] - a[t, 0], a[tn, 1] - a[t, 1]) >= merge
-                    if keep[t]:
-                        kept += 1
-                m = 0
-                for t in range(c):
-                    if keep[t] or kept < 3:
-                        if m < cap:
-                            poly[i, m, 0] = a[t, 0]
-                            poly[i, m, 1] = a[t, 1]
-                            lab[i, m] = a_lab[t]
-                        m += 1
-                counts[i] = m
-                if m > cap:
-                    wide[blk] = True
-        if not wide.any():
-            break
-        cap *= 2
+    cap = poly.shape[1]
+    work = max(cap, 4)
+    a = np.empty((work, 2))
+    a_lab = np.empty(work, np.int64)
+    b = np.empty((work, 2))
+    b_lab = np.empty(work, np.int64)
+    keep = np.empty(work, np.bool_)
+    for i in range(lo, hi):
+        a[0, 0] = 0.0
+        a[0, 1] = 0.0
+        a[1, 0] = width
+        a[1, 1] = 0.0
+        a[2, 0] = width
+        a[2, 1] = height
+        a[3, 0] = 0.0
+        a[3, 1] = height
+        a_lab[0] = -1
+        a_lab[1] = -2
+        a_lab[2] = -3
+        a_lab[3] = -4
+        c = 4
+        for k in range(k_max):
+            j = candidates[i, k]
+            if j < 0:
+                continue
+            d0 = sites[j, 0] - sites[i, 0]
+            d1 = sites[j, 1] - sites[i, 1]
+            length = math.hypot(d0, d1)
+            n0 = d0 / length
+            n1 = d1 / length
+            p0 = n0 * (sites[j, 0] + sites[i, 0]) * 0.5
+            p1 = n1 * (sites[j, 1] + sites[i, 1]) * 0.5
+            off = 0.0 + ((0.0 + p0) + p1)
+            if 2 * c > b.shape[0]:  # a step makes at most two vertices of each
+                a = _room(a, c, 2 * c)
+                a_lab = _room(a_lab, c, 2 * c)
+                b = _room(b, 0, 2 * c)
+                b_lab = _room(b_lab, 0, 2 * c)
+            c = _clip_step_labelled(a, a_lab, c, n0, n1, off, j, on_line, b, b_lab)
+            a, b = b, a
+            a_lab, b_lab = b_lab, a_lab
+        # _merge_close: drop a vertex on top of the next (keep all if < 3 would remain).
+        keep = _room(keep, 0, c)
+        kept = 0
+        for t in range(c):
+            tn = t + 1 if t + 1 < c else 0
+            keep[t] = math.hypot(a[tn, 0] - a[t, 0], a[tn, 1] - a[t, 1]) >= merge
+            if keep[t]:
+                kept += 1
+        m = 0
+        for t in range(c):
+            if keep[t] or kept < 3:
+                if m < cap:
+                    poly[i, m, 0] = a[t, 0]
+                    poly[i, m, 1] = a[t, 1]
+                    lab[i, m] = a_lab[t]
+                m += 1
+        counts[i] = m
+
+
+@_jit
+def pad_polygons(poly, lab, counts, pad):
+    """``poly``/``lab`` (N, R) cut to the widest polygon, the slots after each one's last
+    vertex filled as :func:`vitrail._diagram._pad_last` fills them (its last vertex,
+    zeros for none; ``pad`` labels)."""
+    n = counts.shape[0]
     new_cap = 1
     for i in range(n):
         new_cap = max(new_cap, counts[i])
     vertices = np.zeros((n, new_cap, 2))
     across = np.full((n, new_cap), pad, np.int64)
-    for i in _prange(n):
+    for i in range(n):
         m = counts[i]
         for t in range(new_cap):
             q = min(t, m - 1)
@@ -1579,7 +1572,7 @@ def voronoi_cells(sites, candidates, width, height, on_line, merge, pad, room):
                 vertices[i, t, 1] = poly[i, q, 1]
             if t < m:
                 across[i, t] = lab[i, q]
-    return vertices, across, counts
+    return vertices, across
 
 
 @_jit
@@ -1877,30 +1870,23 @@ def _pixel_runs(lo, hi, y, cell, xl, xs, centres, width, first, count):
         count[q] = (first[q + 1] if q + 1 < hi else width) - first[q]
 
 
-@_pjit
-def sort_spans(offset, r0, rows, xl, xr, height, width, centres, sx, sy, al, ar):
-    """The spans of :func:`vitrail._cells.cell_spans` from the scan conversion, with the
-    numpy code's very operations: those longer than 1e-9 px, sorted by row then by their
-    middle (stable, as ``np.lexsort``), their pixel runs (:func:`vitrail._cells._pixel_runs`)
-    and, for ``al``/``ar`` with rows (else (0, 1)), their Gouraud ``a``, ``b`` (float32).
-    Returns cell, row, slot, xl, xr, first, count, a, b.  Blocks of rows run in parallel,
-    each on its own spans: the thread count changes nothing."""
+@_jit
+def bucket_spans(offset, r0, rows, xl, xr, height):
+    """The slots of :func:`vitrail._cells.cell_spans` that make spans (longer than 1e-9 px),
+    bucketed by row in slot order: ``start`` (H_out + 1), ``slot`` and ``cell``, for
+    :func:`sort_rows`."""
     n = rows.shape[0]
-    # Bucket the kept slots by row, in slot order, then sort each row by the middle.
     start = np.zeros(height + 1, np.int64)
     for i in range(n):
         for p in range(rows[i]):
             s = offset[i] + p
             if xr[s] - xl[s] > 1e-9:
                 start[r0[i] + p + 1] += 1
-    longest = 0
     for r in range(height):
-        longest = max(longest, start[r + 1])
         start[r + 1] += start[r]
-    total = start[height]
     fill = start[:height].copy()
-    slot = np.empty(total, np.int64)
-    cell = np.empty(total, np.int64)
+    slot = np.empty(start[height], np.int64)
+    cell = np.empty(start[height], np.int64)
     for i in range(n):
         for p in range(rows[i]):
             s = offset[i] + p
@@ -1908,55 +1894,59 @@ def sort_spans(offset, r0, rows, xl, xr, height, width, centres, sx, sy, al, ar)
                 slot[fill[r0[i] + p]] = s
                 cell[fill[r0[i] + p]] = i
                 fill[r0[i] + p] += 1
+    return start, slot, cell
+
+
+@_jit
+def sort_rows(lo, hi, start, slot, cell, xl, xr, width, centres, sx, sy, al, ar, row, first,
+              count, s_xl, s_xr, a, b):  # fmt: skip
+    """Rows [lo, hi) of :func:`vitrail._cells.cell_spans`, with the numpy code's very
+    operations: each row's spans (from :func:`bucket_spans`) sorted by their middle
+    (stable, as ``np.lexsort``), reordering ``slot`` and ``cell`` in place, with their
+    ``row``, ends ``s_xl``, ``s_xr``, pixel runs (:func:`vitrail._cells._pixel_runs`) and,
+    for ``al``/``ar`` with rows (else (0, 1)), their Gouraud ``a``, ``b`` (float32).  Each
+    row on its own: pieces of rows may run on several threads."""
+    longest = 0
+    for r in range(lo, hi):
+        longest = max(longest, start[r + 1] - start[r])
+    key = np.empty(longest)
+    perm = np.empty(longest, np.int64)
+    tmp = np.empty(longest, np.int64)
+    runs = np.empty(longest + 1, np.int64)
+    got = np.empty(longest, np.int64)
+    got_cell = np.empty(longest, np.int64)
     xs = np.empty(width + 1)  # pixel centres in input coordinates, as _owns has them
     for col in range(width + 1):
         xs[col] = (col + 0.5) / sx
-    row = np.empty(total, np.int64)
-    first = np.empty(total, np.int64)
-    count = np.empty(total, np.int64)
-    s_xl = np.empty(total)
-    s_xr = np.empty(total)
-    block = 16
-    for blk in _prange((height + block - 1) // block):
-        key = np.empty(longest)
-        perm = np.empty(longest, np.int64)
-        tmp = np.empty(longest, np.int64)
-        runs = np.empty(longest + 1, np.int64)
-        got = np.empty(longest, np.int64)
-        got_cell = np.empty(longest, np.int64)
-        for r in range(blk * block, min(blk * block + block, height)):
-            lo = start[r]
-            hi = start[r + 1]
-            m = hi - lo
-            if m == 0:
-                continue
-            for q in range(m):
-                got[q] = slot[lo + q]
-                got_cell[q] = cell[lo + q]
-                key[q] = 0.5 * (xl[got[q]] + xr[got[q]])
-            order = _sort_stably(key, m, perm, tmp, runs)
-            for q in range(m):
-                s = got[order[q]]
-                slot[lo + q] = s
-                cell[lo + q] = got_cell[order[q]]
-                row[lo + q] = r
-                s_xl[lo + q] = xl[s]
-                s_xr[lo + q] = xr[s]
-            _pixel_runs(lo, hi, (r + 0.5) / sy, cell, s_xl, xs, centres, width, first, count)
     channels = al.shape[1]
     shade = al.shape[0] > 0
-    a = np.empty((total if shade else 0, channels), np.float32)
-    b = np.empty((total if shade else 0, channels), np.float32)
-    if shade:
-        for q in _prange(total):
-            length = s_xr[q] - s_xl[q]
-            div = length if length > 0 else 1.0
-            for ch in range(channels):
-                cl = al[slot[q], ch]
-                b64 = (ar[slot[q], ch] - cl) / div
-                a[q, ch] = np.float32(cl - b64 * s_xl[q])
-                b[q, ch] = np.float32(b64)
-    return cell, row, slot, s_xl, s_xr, first, count, a, b
+    for r in range(lo, hi):
+        s0 = start[r]
+        m = start[r + 1] - s0
+        if m == 0:
+            continue
+        for q in range(m):
+            got[q] = slot[s0 + q]
+            got_cell[q] = cell[s0 + q]
+            key[q] = 0.5 * (xl[got[q]] + xr[got[q]])
+        order = _sort_stably(key, m, perm, tmp, runs)
+        for q in range(m):
+            s = got[order[q]]
+            slot[s0 + q] = s
+            cell[s0 + q] = got_cell[order[q]]
+            row[s0 + q] = r
+            s_xl[s0 + q] = xl[s]
+            s_xr[s0 + q] = xr[s]
+        _pixel_runs(s0, s0 + m, (r + 0.5) / sy, cell, s_xl, xs, centres, width, first, count)
+        if shade:
+            for q in range(s0, s0 + m):
+                length = s_xr[q] - s_xl[q]
+                div = length if length > 0 else 1.0
+                for ch in range(channels):
+                    cl = al[slot[q], ch]
+                    b64 = (ar[slot[q], ch] - cl) / div
+                    a[q, ch] = np.float32(cl - b64 * s_xl[q])
+                    b[q, ch] = np.float32(b64)
 
 
 @_jit
@@ -2052,52 +2042,51 @@ def _scan_polygon(poly, c, height, xl, xr):
     return r0, rows
 
 
-@_pjit
-def inset_runs(vertices, counts, inward, line_offset, half, height, on_line, offset, r0, rows,
-               slot, first, count):  # fmt: skip
-    """:func:`vitrail._lead.glass_runs` with the numpy code's very operations: each cell
-    clipped, edge by edge, by its edge's line moved in by the half-width plus half a pixel,
-    scan-converted, and per span the columns [g0, g1) inside it (no lead).  Blocks of cells
-    run in parallel, each cell on its own."""
-    n, cap = counts.shape[0], vertices.shape[1]
-    total = 0
-    for i in range(n):
-        total += rows[i]
-    glass_l = np.full(total, np.inf)
-    glass_r = np.full(total, -np.inf)
+@_jit
+def inset_rows(lo, hi, vertices, counts, inward, line_offset, half, height, on_line, offset,
+               r0, rows, glass_l, glass_r):  # fmt: skip
+    """Cells [lo, hi) of :func:`vitrail._lead.glass_runs`, with the numpy code's very
+    operations: each cell clipped, edge by edge, by its edge's line moved in by the
+    half-width plus half a pixel, and scan-converted; the ends of its rows go to its slots
+    of ``glass_l``/``glass_r``.  Each cell on its own: pieces may run on several threads."""
+    cap = vertices.shape[1]
     size = 2 * cap + 1
-    block = 64
-    for blk in _prange((n + block - 1) // block):
-        a = np.empty((size, 2))
-        b = np.empty((size, 2))
-        gl = np.empty(height + 1)
-        gr = np.empty(height + 1)
-        for i in range(blk * block, min(blk * block + block, n)):
-            c = counts[i]
-            for t in range(c):
-                a[t, 0] = vertices[i, t, 0]
-                a[t, 1] = vertices[i, t, 1]
-            for t in range(counts[i]):
-                inset = half[i, t] + 0.5 if half[i, t] > 0 else 0.0
-                if inset > 0 and c >= 3:
-                    off = line_offset[i, t] + inset
-                    if 2 * c > b.shape[0]:  # a step makes at most two vertices of each
-                        a = _room(a, c, 2 * c)
-                        b = _room(b, 0, 2 * c)
-                    cut = _clip_step(a, c, -inward[i, t, 0], -inward[i, t, 1], -off, on_line, b)
-                    if cut >= 0:
-                        c = cut
-                        a, b = b, a
-            g_r0, g_rows = _scan_polygon(a, c, height, gl, gr)
-            for p in range(g_rows):
-                rel = g_r0 + p - r0[i]
-                if 0 <= rel < rows[i]:
-                    glass_l[offset[i] + rel] = gl[p]
-                    glass_r[offset[i] + rel] = gr[p]
+    a = np.empty((size, 2))
+    b = np.empty((size, 2))
+    gl = np.empty(height + 1)
+    gr = np.empty(height + 1)
+    for i in range(lo, hi):
+        c = counts[i]
+        for t in range(c):
+            a[t, 0] = vertices[i, t, 0]
+            a[t, 1] = vertices[i, t, 1]
+        for t in range(counts[i]):
+            inset = half[i, t] + 0.5 if half[i, t] > 0 else 0.0
+            if inset > 0 and c >= 3:
+                off = line_offset[i, t] + inset
+                if 2 * c > b.shape[0]:  # a step makes at most two vertices of each
+                    a = _room(a, c, 2 * c)
+                    b = _room(b, 0, 2 * c)
+                cut = _clip_step(a, c, -inward[i, t, 0], -inward[i, t, 1], -off, on_line, b)
+                if cut >= 0:
+                    c = cut
+                    a, b = b, a
+        g_r0, g_rows = _scan_polygon(a, c, height, gl, gr)
+        for p in range(g_rows):
+            rel = g_r0 + p - r0[i]
+            if 0 <= rel < rows[i]:
+                glass_l[offset[i] + rel] = gl[p]
+                glass_r[offset[i] + rel] = gr[p]
+
+
+@_jit
+def glass_columns(slot, first, count, glass_l, glass_r):
+    """Per span, the columns [g0, g1) between its slot's inset ends (pure glass), as
+    :func:`vitrail._lead.glass_runs` rounds and clips them."""
     m = slot.shape[0]
     g0 = np.empty(m, np.int64)
     g1 = np.empty(m, np.int64)
-    for q in _prange(m):
+    for q in range(m):
         f = first[q]
         end = f + count[q]
         lo = glass_l[slot[q]]
@@ -2195,22 +2184,22 @@ def _lead_rows(first, count, g0, g1, cell, row_start, y0, y1, w_out, counts, nx,
                         glass[pix, ch] = g + (lead[ch] - g) * cov
 
 
-@_pjit
-def draw_rows(row_start, first, count, cell, a, b, colors, tie_pixel, tie_color, tie_cell,
-              alpha, g0, g1, counts, nx, ny, cc, half, lead, glass, alpha_out):  # fmt: skip
-    """Every output row as :func:`vitrail._render._draw_band` draws it: the glass of its
-    spans (Gouraud from ``a``, ``b`` (S, C), or flat ``colors`` when they are (0, C)), its
-    tie pixels, the lead (:func:`_lead_rows` with ``g0``, ``g1``; none when (0,)), and the
-    opacity (``alpha`` (N,); none when (0,)).  ``glass`` is (H_out * W_out, C),
-    ``alpha_out`` (H_out * W_out,) or unused, ``row_start`` (H_out + 1,) indexes the spans
-    of each row.  Blocks of rows run in parallel; each pixel is drawn by one thread, with
-    the numpy code's very float32 operations, so the thread count changes nothing."""
+@_jit
+def draw_rows(lo, hi, row_start, first, count, cell, a, b, colors, tie_pixel, tie_color,
+              tie_cell, alpha, g0, g1, counts, nx, ny, cc, half, lead, glass,
+              alpha_out):  # fmt: skip
+    """Output rows [lo, hi) as :func:`vitrail._render._draw_band` draws them: the glass of
+    their spans (Gouraud from ``a``, ``b`` (S, C), or flat ``colors`` when they are
+    (0, C)), their tie pixels, the lead (:func:`_lead_rows` with ``g0``, ``g1``; none when
+    (0,)), and the opacity (``alpha`` (N,); none when (0,)).  ``glass`` is
+    (H_out * W_out, C), ``alpha_out`` (H_out * W_out,) or unused, ``row_start``
+    (H_out + 1,) indexes the spans of each row.  Every pixel with the numpy code's very
+    float32 operations, in blocks of 8 rows (the lead reads the glass just drawn); each
+    row on its own: pieces of rows may run on several threads."""
     height = row_start.shape[0] - 1
     w_out = glass.shape[0] // max(height, 1)
-    block = 8
-    for blk in _prange((height + block - 1) // block):
-        y0 = blk * block
-        y1 = min(y0 + block, height)
+    for y0 in range(lo, hi, 8):
+        y1 = min(y0 + 8, hi)
         _glass_rows(first, count, cell, a, b, colors, row_start, y0, y1, w_out, glass)
         t0 = np.searchsorted(tie_pixel, y0 * w_out)
         t1 = np.searchsorted(tie_pixel, y1 * w_out)

@@ -51,11 +51,19 @@ def glass_runs(raster: Raster, spans: Spans, half: np.ndarray) -> tuple[np.ndarr
     """Per span, the columns [g0, g1) that no lead reaches (pure glass)."""
     v, valid = raster.vertices, raster.valid
     inward, line_offset = raster.edge_lines()
-    if _kernels.AVAILABLE:  # the same steps, cell by cell (numba)
-        return _kernels.inset_runs(
-            v, raster.counts, inward, line_offset, half, raster.out_shape[0], _ON_LINE,
-            spans.offset, spans.r0, spans.rows, spans.slot, spans.first, spans.count,
-        )  # fmt: skip
+    if _kernels.AVAILABLE:  # the same steps, cell by cell (numba), pieces on threads
+        total = int(spans.rows.sum())
+        glass_l = np.full(total, np.inf)
+        glass_r = np.full(total, -np.inf)
+
+        def inset(lo: int, hi: int) -> None:
+            _kernels.inset_rows(
+                lo, hi, v, raster.counts, inward, line_offset, half, raster.out_shape[0],
+                _ON_LINE, spans.offset, spans.r0, spans.rows, glass_l, glass_r,
+            )  # fmt: skip
+
+        _kernels.in_parallel(inset, len(raster.counts))
+        return _kernels.glass_columns(spans.slot, spans.first, spans.count, glass_l, glass_r)
     # Inset each edge by its half-width plus half a pixel (the anti-aliasing margin).
     inset = np.where(half > 0, half + 0.5, 0.0)
     inset_v, inset_a, inset_c = v, raster.diagram.across, raster.counts.copy()

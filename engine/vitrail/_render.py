@@ -27,7 +27,9 @@ it lies in, so transparent parts of the image stay transparent.
 
 With numba (:mod:`vitrail._kernels`) the passes are compiled loops over the cells and
 rows, with the numpy code's very operations, so the pixels are the same bit for bit; the
-rows are then drawn all at once, in place, blocks of rows on numba's threads.
+rows are then drawn all at once, in place, pieces of rows on several threads
+(:func:`vitrail._kernels.in_parallel`; each pixel is drawn by one, so the thread count
+changes nothing).
 """
 
 from __future__ import annotations
@@ -208,7 +210,8 @@ class _Plan:
 
 
 def _draw_rows(raster: Raster, plan: _Plan, out, alpha_out) -> None:
-    """:func:`_draw_band` for all rows at once, compiled (:func:`_kernels.draw_rows`)."""
+    """:func:`_draw_band` for all rows at once, compiled (:func:`_kernels.draw_rows`),
+    pieces of rows on :func:`vitrail._kernels.threads` threads."""
     pattern, spans, ties = raster.pattern, plan.spans, plan.ties
     h_out, w_out = raster.out_shape
     c = pattern.colors.shape[1]
@@ -217,14 +220,20 @@ def _draw_rows(raster: Raster, plan: _Plan, out, alpha_out) -> None:
     no_run = np.zeros(0, np.int64)
     g0, g1 = plan.glass_runs if plan.glass_runs is not None else (no_run, no_run)
     nx, ny, cc = raster.lead_lines()
-    _kernels.draw_rows(
-        row_start, spans.first, spans.count, spans.cell,
-        spans.a if plan.shaded else none, spans.b if plan.shaded else none,
-        pattern.colors, ties.pixel, np.asarray(ties.color, np.float32), ties.cell,
-        np.zeros(0, np.float32) if alpha_out is None else pattern.alpha, g0, g1,
-        raster.counts, nx, ny, cc, plan.half, plan.lead, out.reshape(h_out * w_out, c),
-        np.zeros(0, np.float32) if alpha_out is None else alpha_out.reshape(-1),
-    )  # fmt: skip
+    tie_color = np.asarray(ties.color, np.float32)
+    alpha = np.zeros(0, np.float32) if alpha_out is None else pattern.alpha
+    alpha_flat = np.zeros(0, np.float32) if alpha_out is None else alpha_out.reshape(-1)
+    glass = out.reshape(h_out * w_out, c)
+
+    def draw(lo: int, hi: int) -> None:
+        _kernels.draw_rows(
+            lo, hi, row_start, spans.first, spans.count, spans.cell,
+            spans.a if plan.shaded else none, spans.b if plan.shaded else none,
+            pattern.colors, ties.pixel, tie_color, ties.cell, alpha, g0, g1, raster.counts,
+            nx, ny, cc, plan.half, plan.lead, glass, alpha_flat,
+        )  # fmt: skip
+
+    _kernels.in_parallel(draw, h_out)
 
 
 def _draw_band(raster: Raster, plan: _Plan, r0: int, r1: int, out, alpha_out) -> None:
