@@ -514,6 +514,39 @@ def test_compiled_render_gives_the_numpy_pixels(kind, seed, scale):
 
 
 @needs_numba
+@pytest.mark.parametrize("kind", ["random", "ring"])
+def test_compiled_render_is_the_same_on_any_thread_count(kind):
+    # The diagram, the span sort, the glass runs and the drawing run pieces of cells or
+    # rows on several threads, each on its own: one thread or more, the same pixels.
+    from vitrail._render import render_mosaic
+
+    pattern = _render_case(kind, 3, 3, alpha=True)
+    try:
+        results = []
+        for count in (1, 2, 3):
+            _kernels.set_threads(count)
+            results.append(render_mosaic(pattern, pattern.params, 2.5))
+    finally:
+        _kernels.set_threads(None)
+    for other in results[1:]:
+        _assert_same(results[0], other)
+
+
+@needs_numba
+def test_cells_that_need_more_room_are_clipped_again_with_more():
+    # Each cell gets room for 4 + K vertices; with less, the cells are clipped again with
+    # twice the room until they fit, and come out the same.
+    from vitrail._diagram import _candidates, _clipped_cells
+
+    pattern = _render_case("ring", 0)
+    sites = pattern.centres
+    cand = _candidates(sites)
+    wide = _clipped_cells(sites, cand, pattern.shape)
+    assert wide[2].max() == 20
+    _assert_same(_clipped_cells(sites, cand, pattern.shape, room=1), wide)
+
+
+@needs_numba
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_cell_boxes_equal_find_objects(monkeypatch, seed):
     rng = np.random.default_rng(seed)

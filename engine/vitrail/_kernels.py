@@ -9,13 +9,13 @@ They serve :mod:`vitrail._voronoi` (``nearest_labels``),
 (``relocation_pairs`` and, at the end, ``cell_reach``, ``race_candidates``,
 ``deletion_slots``, ``deletion_sums``, ``insertion_sums_in``, ``insertion_sums_parallel``,
 ``keep_pairs``) and the renderer:
-:mod:`vitrail._diagram` (``nearest_first``, ``voronoi_cells``, ``shared_edges``,
-``polygon_lines``, ``clip_polygons``), :mod:`vitrail._raster` (``scan_edges``),
-:mod:`vitrail._cells` (``sort_spans``), :mod:`vitrail._render` (``corner_exponents``,
-``corner_weights``, ``shade_spans``, ``fill_spans``) and :mod:`vitrail._lead`
-(``edge_half_widths``, ``inset_runs``, ``lead_spans``).  Each of those keeps its numpy
-code and asks :data:`AVAILABLE` which to run.  They stay in one module rather than beside
-the modules they serve, on purpose:
+:mod:`vitrail._diagram` (``nearest_first``, ``voronoi_cells``, ``pad_polygons``,
+``shared_edges``, ``polygon_lines``, ``clip_polygons``), :mod:`vitrail._raster`
+(``scan_rows``, ``scan_edges``), :mod:`vitrail._cells` (``bucket_spans``, ``sort_rows``,
+``tie_candidates``), :mod:`vitrail._render` (``corner_exponents``, ``corner_weights``,
+``draw_rows``) and :mod:`vitrail._lead` (``edge_half_widths``, ``inset_rows``,
+``glass_columns``).  Each of those keeps its numpy code and asks :data:`AVAILABLE` which
+to run.  They stay in one module rather than beside the modules they serve, on purpose:
 
 * one place chooses compiled or numpy (numba present, new enough, ``VITRAIL_NUMBA`` not
   0): the tests switch every kernel off at once with ``monkeypatch.setattr(_kernels,
@@ -187,20 +187,23 @@ __all__ = [
     "halve",
     "square_of_table",
     "sobel_magnitude",
+    "scan_rows",
     "scan_edges",
     "clip_polygons",
-    "shade_spans",
-    "fill_spans",
     "nearest_first",
     "voronoi_cells",
+    "pad_polygons",
     "shared_edges",
     "edge_half_widths",
     "polygon_lines",
     "corner_exponents",
     "corner_weights",
-    "sort_spans",
-    "inset_runs",
-    "lead_spans",
+    "bucket_spans",
+    "sort_rows",
+    "tie_candidates",
+    "inset_rows",
+    "glass_columns",
+    "draw_rows",
     "relocation_pairs",
     "cell_reach",
     "race_candidates",
@@ -1280,6 +1283,25 @@ def greedy_colouring(order, ptr, nbrs, color):
 
 
 @_jit
+def scan_rows(vertices, counts, height, r0, rows):
+    """The first row and row count of each convex polygon, as
+    :func:`vitrail._raster.scan_convert` has them: the rows whose centre is in
+    [y_min, y_max), none for fewer than 3 vertices."""
+    for i in range(counts.shape[0]):
+        ymin = 0.0
+        ymax = 0.0
+        if counts[i] >= 3:
+            ymin = np.inf
+            ymax = -np.inf
+            for t in range(counts[i]):
+                ymin = min(ymin, vertices[i, t, 1])
+                ymax = max(ymax, vertices[i, t, 1])
+        r0[i] = np.int64(min(max(np.ceil(ymin - 0.5), 0.0), float(height)))
+        r1 = np.int64(min(max(np.ceil(ymax - 0.5), 0.0), float(height)))
+        rows[i] = max(r1 - r0[i], 0)
+
+
+@_jit
 def scan_edges(vertices, counts, height, offset, r0, corner, xl, xr, al, ar):
     """The span ends of convex polygons at pixel-centre rows, edge by edge: the loop of
     :func:`vitrail._raster.scan_convert` (see there), with its very operations, edges in
@@ -1351,50 +1373,6 @@ def clip_polygons(sub, lab, cnt, normal, offset, label, on_line, out, out_lab, n
 
 
 @_jit
-def shade_spans(first, count, a, b, glass):
-    """Gouraud glass of consecutive spans into ``glass`` ((pixels, C) float32, the spans'
-    pixels in order): ``clip(a + b * (column + 0.5), 0, 1)`` in float32, with the very
-    operations of :func:`vitrail._render._draw_band`'s numpy code."""
-    channels = glass.shape[1]
-    zero = np.float32(0.0)
-    one = np.float32(1.0)
-    p = 0
-    if channels == 3:  # the same, unrolled (RGB): about twice as fast
-        for k in range(first.shape[0]):
-            a0, a1, a2 = a[k, 0], a[k, 1], a[k, 2]
-            b0, b1, b2 = b[k, 0], b[k, 1], b[k, 2]
-            f = first[k]
-            for i in range(count[k]):
-                x = np.float32(f + i) + np.float32(0.5)
-                glass[p, 0] = min(max(a0 + b0 * x, zero), one)
-                glass[p, 1] = min(max(a1 + b1 * x, zero), one)
-                glass[p, 2] = min(max(a2 + b2 * x, zero), one)
-                p += 1
-        return
-    for k in range(first.shape[0]):
-        for i in range(count[k]):
-            x = np.float32(first[k] + i) + np.float32(0.5)
-            for ch in range(channels):
-                v = a[k, ch] + b[k, ch] * x
-                glass[p, ch] = min(max(v, zero), one)
-            p += 1
-
-
-@_jit
-def fill_spans(count, cell, colors, glass):
-    """Flat colours of consecutive spans into ``glass`` ((pixels, C), the spans' pixels in
-    order): ``np.repeat(colors[cell], count, axis=0)`` in place."""
-    channels = glass.shape[1]
-    p = 0
-    for k in range(count.shape[0]):
-        c = cell[k]
-        for _ in range(count[k]):
-            for ch in range(channels):
-                glass[p, ch] = colors[c, ch]
-            p += 1
-
-
-@_jit
 def _numpy_sum(a, n):
     """``a[:n].sum()`` (float64) in numpy's order, as its add.reduce runs along a contiguous
     axis: 0.0 plus the pairwise sum (one by one below 8 values, else 8 partial sums, then
@@ -1444,8 +1422,11 @@ def _divide(a, b):
 @_jit
 def _clip_step(src, c, nx, ny, off, on_line, dst):
     """One Sutherland-Hodgman step of the convex polygon ``src[:c]`` by the half-plane
-    ``nx x + ny y - off <= on_line`` into ``dst``; returns the new count.  The very
-    operations of :func:`clip_polygons` (labels aside)."""
+    ``nx x + ny y - off <= on_line`` into ``dst``; returns the new count, or -1 when every
+    vertex is inside (the step would copy the polygon).  The very operations of
+    :func:`clip_polygons` (labels aside)."""
+    if not _cuts(src, c, nx, ny, off, on_line):
+        return -1
     m = 0
     for t in range(c):
         tn = t + 1 if t + 1 < c else 0
@@ -1465,8 +1446,18 @@ def _clip_step(src, c, nx, ny, off, on_line, dst):
 
 
 @_jit
+def _cuts(src, c, nx, ny, off, on_line):
+    """Whether a vertex of ``src[:c]`` lies outside the half-plane of :func:`_clip_step`."""
+    for t in range(c):
+        if not src[t, 0] * nx + src[t, 1] * ny - off <= on_line:
+            return True
+    return False
+
+
+@_jit
 def _clip_step_labelled(src, src_lab, c, nx, ny, off, label, on_line, dst, dst_lab):
-    """:func:`_clip_step` carrying the edge labels as :func:`clip_polygons` does."""
+    """:func:`_clip_step` carrying the edge labels as :func:`clip_polygons` does (without
+    the test for no cut: a Delaunay neighbour's bisector nearly always cuts)."""
     m = 0
     for t in range(c):
         tn = t + 1 if t + 1 < c else 0
@@ -1505,45 +1496,47 @@ def nearest_first(sites, cand):
     out = np.empty((n, k), np.int64)
     dist = np.empty(k)
     for i in range(n):
-        m = 0
-        for q in range(k):
-            j = cand[i, q]
-            s = max(j, 0)
-            d = math.hypot(sites[s, 0] - sites[i, 0], sites[s, 1] - sites[i, 1])
-            if j < 0:
-                d = np.inf
-            # Insertion: after every equal distance, so equal ones keep their order.
-            p = m
-            while p > 0 and dist[p - 1] > d:
-                dist[p] = dist[p - 1]
-                out[i, p] = out[i, p - 1]
-                p -= 1
-            dist[p] = d
-            out[i, p] = j
-            m += 1
+        _sort_by_distance(sites, cand, i, dist, out)
     return out
 
 
 @_jit
-def voronoi_cells(sites, candidates, width, height, on_line, merge, pad):
-    """Every cell of :func:`vitrail._diagram.voronoi_diagram` at once: the image rectangle
+def _sort_by_distance(sites, cand, i, dist, out):
+    """Row ``i`` of :func:`nearest_first` (insertion sort: K is small)."""
+    for q in range(cand.shape[1]):
+        j = cand[i, q]
+        s = max(j, 0)
+        d = math.hypot(sites[s, 0] - sites[i, 0], sites[s, 1] - sites[i, 1])
+        if j < 0:
+            d = np.inf
+        # Insertion: after every equal distance, so equal ones keep their order.
+        p = q
+        while p > 0 and dist[p - 1] > d:
+            dist[p] = dist[p - 1]
+            out[i, p] = out[i, p - 1]
+            p -= 1
+        dist[p] = d
+        out[i, p] = j
+
+
+@_jit
+def voronoi_cells(lo, hi, sites, candidates, width, height, on_line, merge, poly, lab, counts):
+    """Cells [lo, hi) of :func:`vitrail._diagram.voronoi_diagram`: the image rectangle
     clipped by the bisector of each candidate in turn, then vertices closer than
     ``merge`` to the next one dropped (:func:`vitrail._diagram._merge_close`), with the
-    numpy code's very operations.  Returns padded ``vertices``, ``across`` (``pad`` in the
-    padding), ``counts``."""
-    n = sites.shape[0]
+    numpy code's very operations, into ``poly``/``lab`` (N, R); ``counts[i]`` gets the
+    vertex count, more than R when the cell did not fit (then try again with more room:
+    a clip adds at most one vertex to a convex polygon, so R = 4 + K do).  Each cell on
+    its own: pieces of cells may run on several threads."""
     k_max = candidates.shape[1]
-    a = np.empty((16, 2))
-    a_lab = np.empty(16, np.int64)
-    b = np.empty((16, 2))
-    b_lab = np.empty(16, np.int64)
-    keep = np.empty(16, np.bool_)
-    flat = np.empty((8 * n + 8, 2))
-    flat_lab = np.empty(8 * n + 8, np.int64)
-    start = np.empty(n, np.int64)
-    counts = np.zeros(n, np.int64)
-    used = 0
-    for i in range(n):
+    cap = poly.shape[1]
+    work = max(cap, 4)
+    a = np.empty((work, 2))
+    a_lab = np.empty(work, np.int64)
+    b = np.empty((work, 2))
+    b_lab = np.empty(work, np.int64)
+    keep = np.empty(work, np.bool_)
+    for i in range(lo, hi):
         a[0, 0] = 0.0
         a[0, 1] = 0.0
         a[1, 0] = width
@@ -1585,32 +1578,38 @@ def voronoi_cells(sites, candidates, width, height, on_line, merge, pad):
             keep[t] = math.hypot(a[tn, 0] - a[t, 0], a[tn, 1] - a[t, 1]) >= merge
             if keep[t]:
                 kept += 1
-        flat = _room(flat, used, used + c)
-        flat_lab = _room(flat_lab, used, used + c)
-        start[i] = used
+        m = 0
         for t in range(c):
             if keep[t] or kept < 3:
-                flat[used, 0] = a[t, 0]
-                flat[used, 1] = a[t, 1]
-                flat_lab[used] = a_lab[t]
-                used += 1
-        counts[i] = used - start[i]
+                if m < cap:
+                    poly[i, m, 0] = a[t, 0]
+                    poly[i, m, 1] = a[t, 1]
+                    lab[i, m] = a_lab[t]
+                m += 1
+        counts[i] = m
+
+
+@_jit
+def pad_polygons(poly, lab, counts, pad):
+    """``poly``/``lab`` (N, R) cut to the widest polygon, the slots after each one's last
+    vertex filled as :func:`vitrail._diagram._pad_last` fills them (its last vertex,
+    zeros for none; ``pad`` labels)."""
+    n = counts.shape[0]
     new_cap = 1
     for i in range(n):
         new_cap = max(new_cap, counts[i])
     vertices = np.zeros((n, new_cap, 2))
     across = np.full((n, new_cap), pad, np.int64)
     for i in range(n):
-        s = start[i]
         m = counts[i]
         for t in range(new_cap):
-            q = s + min(t, m - 1)
+            q = min(t, m - 1)
             if m > 0:
-                vertices[i, t, 0] = flat[q, 0]
-                vertices[i, t, 1] = flat[q, 1]
+                vertices[i, t, 0] = poly[i, q, 0]
+                vertices[i, t, 1] = poly[i, q, 1]
             if t < m:
-                across[i, t] = flat_lab[q]
-    return vertices, across, counts
+                across[i, t] = lab[i, q]
+    return vertices, across
 
 
 @_jit
@@ -1886,28 +1885,45 @@ def _sort_stably(key, m, perm, tmp, runs):
 
 
 @_jit
-def sort_spans(offset, r0, rows, xl, xr, height, width, centres, sx, sy, al, ar):
-    """The spans of :func:`vitrail._cells.cell_spans` from the scan conversion, with the
-    numpy code's very operations: those longer than 1e-9 px, sorted by row then by their
-    middle (stable, as ``np.lexsort``), their pixel runs (:func:`vitrail._cells._pixel_runs`)
-    and, for ``al``/``ar`` with rows (else (0, 1)), their Gouraud ``a``, ``b`` (float32).
-    Returns cell, row, slot, xl, xr, first, count, a, b."""
+def _pixel_runs(lo, hi, y, cell, xl, xs, centres, width, first, count):
+    """:func:`vitrail._cells._pixel_runs` for the sorted spans [lo, hi) of one row (pixel
+    centres at y and ``xs``): the seam pixel between two spans goes to the nearer site."""
+    prev = 0
+    for q in range(lo, hi):
+        f = 0
+        if q > lo:
+            j = np.int64(min(max(np.ceil(xl[q] - 0.5), 0.0), float(width)))
+            left = cell[q - 1]
+            right = cell[q]
+            for _ in range(2):
+                fwd = j < width and not _owns(centres, xs[j], y, right, left)
+                back = (not fwd) and j > 0 and _owns(centres, xs[j - 1], y, right, left)
+                j = j + (1 if fwd else 0) - (1 if back else 0)
+            f = min(max(j, 0), width)
+        f = max(f, prev)  # never before the previous span (a sliver gets no pixel)
+        first[q] = f
+        prev = f
+    for q in range(lo, hi):
+        count[q] = (first[q + 1] if q + 1 < hi else width) - first[q]
+
+
+@_jit
+def bucket_spans(offset, r0, rows, xl, xr, height):
+    """The slots of :func:`vitrail._cells.cell_spans` that make spans (longer than 1e-9 px),
+    bucketed by row in slot order: ``start`` (H_out + 1), ``slot`` and ``cell``, for
+    :func:`sort_rows`."""
     n = rows.shape[0]
-    # Bucket the kept slots by row, in slot order, then sort each row by the middle.
     start = np.zeros(height + 1, np.int64)
     for i in range(n):
         for p in range(rows[i]):
             s = offset[i] + p
             if xr[s] - xl[s] > 1e-9:
                 start[r0[i] + p + 1] += 1
-    longest = 0
     for r in range(height):
-        longest = max(longest, start[r + 1])
         start[r + 1] += start[r]
-    total = start[height]
     fill = start[:height].copy()
-    slot = np.empty(total, np.int64)
-    cell = np.empty(total, np.int64)
+    slot = np.empty(start[height], np.int64)
+    cell = np.empty(start[height], np.int64)
     for i in range(n):
         for p in range(rows[i]):
             s = offset[i] + p
@@ -1915,70 +1931,114 @@ def sort_spans(offset, r0, rows, xl, xr, height, width, centres, sx, sy, al, ar)
                 slot[fill[r0[i] + p]] = s
                 cell[fill[r0[i] + p]] = i
                 fill[r0[i] + p] += 1
-    xs = np.empty(width + 1)  # pixel centres in input coordinates, as _owns has them
-    for col in range(width + 1):
-        xs[col] = (col + 0.5) / sx
+    return start, slot, cell
+
+
+@_jit
+def sort_rows(lo, hi, start, slot, cell, xl, xr, width, centres, sx, sy, al, ar, row, first,
+              count, s_xl, s_xr, a, b):  # fmt: skip
+    """Rows [lo, hi) of :func:`vitrail._cells.cell_spans`, with the numpy code's very
+    operations: each row's spans (from :func:`bucket_spans`) sorted by their middle
+    (stable, as ``np.lexsort``), reordering ``slot`` and ``cell`` in place, with their
+    ``row``, ends ``s_xl``, ``s_xr``, pixel runs (:func:`vitrail._cells._pixel_runs`) and,
+    for ``al``/``ar`` with rows (else (0, 1)), their Gouraud ``a``, ``b`` (float32).  Each
+    row on its own: pieces of rows may run on several threads."""
+    longest = 0
+    for r in range(lo, hi):
+        longest = max(longest, start[r + 1] - start[r])
     key = np.empty(longest)
     perm = np.empty(longest, np.int64)
     tmp = np.empty(longest, np.int64)
     runs = np.empty(longest + 1, np.int64)
     got = np.empty(longest, np.int64)
     got_cell = np.empty(longest, np.int64)
-    row = np.empty(total, np.int64)
-    first = np.empty(total, np.int64)
-    count = np.empty(total, np.int64)
-    s_xl = np.empty(total)
-    s_xr = np.empty(total)
-    for r in range(height):
-        lo = start[r]
-        hi = start[r + 1]
-        m = hi - lo
+    xs = np.empty(width + 1)  # pixel centres in input coordinates, as _owns has them
+    for col in range(width + 1):
+        xs[col] = (col + 0.5) / sx
+    channels = al.shape[1]
+    shade = al.shape[0] > 0
+    for r in range(lo, hi):
+        s0 = start[r]
+        m = start[r + 1] - s0
         if m == 0:
             continue
         for q in range(m):
-            got[q] = slot[lo + q]
-            got_cell[q] = cell[lo + q]
+            got[q] = slot[s0 + q]
+            got_cell[q] = cell[s0 + q]
             key[q] = 0.5 * (xl[got[q]] + xr[got[q]])
         order = _sort_stably(key, m, perm, tmp, runs)
-        y = (r + 0.5) / sy
-        # The pixel runs: the seam pixel between two spans goes to the nearer site.
-        prev = 0
-        for q in range(lo, hi):
-            s = got[order[q - lo]]
-            slot[q] = s
-            cell[q] = got_cell[order[q - lo]]
-            row[q] = r
-            s_xl[q] = xl[s]
-            s_xr[q] = xr[s]
-            f = 0
-            if q > lo:
-                j = np.int64(min(max(np.ceil(s_xl[q] - 0.5), 0.0), float(width)))
-                left = cell[q - 1]
-                right = cell[q]
-                for _ in range(2):
-                    fwd = j < width and not _owns(centres, xs[j], y, right, left)
-                    back = (not fwd) and j > 0 and _owns(centres, xs[j - 1], y, right, left)
-                    j = j + (1 if fwd else 0) - (1 if back else 0)
-                f = min(max(j, 0), width)
-            f = max(f, prev)  # never before the previous span (a sliver gets no pixel)
-            first[q] = f
-            prev = f
-        for q in range(lo, hi):
-            count[q] = (first[q + 1] if q + 1 < hi else width) - first[q]
-    channels = al.shape[1]
-    shade = al.shape[0] > 0
-    a = np.empty((total if shade else 0, channels), np.float32)
-    b = np.empty((total if shade else 0, channels), np.float32)
-    if shade:
-        for q in range(total):
-            length = s_xr[q] - s_xl[q]
-            div = length if length > 0 else 1.0
-            for ch in range(channels):
-                cl = al[slot[q], ch]
-                b64 = (ar[slot[q], ch] - cl) / div
-                a[q, ch] = np.float32(cl - b64 * s_xl[q])
-                b[q, ch] = np.float32(b64)
-    return cell, row, slot, s_xl, s_xr, first, count, a, b
+        for q in range(m):
+            s = got[order[q]]
+            slot[s0 + q] = s
+            cell[s0 + q] = got_cell[order[q]]
+            row[s0 + q] = r
+            s_xl[s0 + q] = xl[s]
+            s_xr[s0 + q] = xr[s]
+        _pixel_runs(s0, s0 + m, (r + 0.5) / sy, cell, s_xl, xs, centres, width, first, count)
+        if shade:
+            for q in range(s0, s0 + m):
+                length = s_xr[q] - s_xl[q]
+                div = length if length > 0 else 1.0
+                for ch in range(channels):
+                    cl = al[slot[q], ch]
+                    b64 = (ar[slot[q], ch] - cl) / div
+                    a[q, ch] = np.float32(cl - b64 * s_xl[q])
+                    b[q, ch] = np.float32(b64)
+
+
+@_jit
+def _near_int(x, tie):
+    """Whether ``x`` lies within ``tie`` of an integer (as ``|x - round(x)| < tie``)."""
+    return abs(x - float(round(x))) < tie
+
+
+@_jit
+def tie_candidates(vertices, counts, across, height, width, tie):
+    """The candidate (pixel, cell) pairs of :func:`vitrail._cells.tie_pixels`, with its
+    very tests: every cell's vertices on a pixel centre, and on each horizontal edge on a
+    row of centres (running right to left), the cells on both sides at each centre."""
+    pix = np.empty(16, np.int64)
+    cand = np.empty(16, np.int64)
+    m = 0
+    for i in range(counts.shape[0]):
+        k = counts[i]
+        for t in range(k):
+            px = vertices[i, t, 0] - 0.5
+            py = vertices[i, t, 1] - 0.5
+            if _near_int(px, tie) and _near_int(py, tie):
+                col = round(px)
+                row = round(py)
+                if 0 <= col < width and 0 <= row < height:
+                    pix = _room(pix, m, m + 1)
+                    cand = _room(cand, m, m + 1)
+                    pix[m] = row * width + col
+                    cand[m] = i
+                    m += 1
+        for t in range(k):
+            j = across[i, t]
+            if j < 0:
+                continue
+            tn = t + 1 if t + 1 < k else 0
+            ax = vertices[i, t, 0]
+            ay = vertices[i, t, 1]
+            bx = vertices[i, tn, 0]
+            by = vertices[i, tn, 1]
+            if not (abs(ay - by) < tie and _near_int(ay - 0.5, tie) and bx < ax):
+                continue
+            r = round(ay - 0.5)
+            c0 = np.int64(math.ceil(bx - 0.5 + tie))
+            c1 = np.int64(math.floor(ax - 0.5 - tie)) + 1
+            if not 0 <= r < height:
+                continue
+            for col in range(max(c0, 0), min(c1, width)):
+                pix = _room(pix, m, m + 2)
+                cand = _room(cand, m, m + 2)
+                pix[m] = r * width + col
+                cand[m] = i
+                pix[m + 1] = r * width + col
+                cand[m + 1] = j
+                m += 2
+    return pix[:m].copy(), cand[:m].copy()
 
 
 @_jit
@@ -2020,23 +2080,19 @@ def _scan_polygon(poly, c, height, xl, xr):
 
 
 @_jit
-def inset_runs(vertices, counts, inward, line_offset, half, height, on_line, offset, r0, rows,
-               slot, first, count):  # fmt: skip
-    """:func:`vitrail._lead.glass_runs` with the numpy code's very operations: each cell
-    clipped, edge by edge, by its edge's line moved in by the half-width plus half a pixel,
-    scan-converted, and per span the columns [g0, g1) inside it (no lead)."""
-    n, cap = counts.shape[0], vertices.shape[1]
-    total = 0
-    for i in range(n):
-        total += rows[i]
-    glass_l = np.full(total, np.inf)
-    glass_r = np.full(total, -np.inf)
+def inset_rows(lo, hi, vertices, counts, inward, line_offset, half, height, on_line, offset,
+               r0, rows, glass_l, glass_r):  # fmt: skip
+    """Cells [lo, hi) of :func:`vitrail._lead.glass_runs`, with the numpy code's very
+    operations: each cell clipped, edge by edge, by its edge's line moved in by the
+    half-width plus half a pixel, and scan-converted; the ends of its rows go to its slots
+    of ``glass_l``/``glass_r``.  Each cell on its own: pieces may run on several threads."""
+    cap = vertices.shape[1]
     size = 2 * cap + 1
     a = np.empty((size, 2))
     b = np.empty((size, 2))
     gl = np.empty(height + 1)
     gr = np.empty(height + 1)
-    for i in range(n):
+    for i in range(lo, hi):
         c = counts[i]
         for t in range(c):
             a[t, 0] = vertices[i, t, 0]
@@ -2048,14 +2104,22 @@ def inset_runs(vertices, counts, inward, line_offset, half, height, on_line, off
                 if 2 * c > b.shape[0]:  # a step makes at most two vertices of each
                     a = _room(a, c, 2 * c)
                     b = _room(b, 0, 2 * c)
-                c = _clip_step(a, c, -inward[i, t, 0], -inward[i, t, 1], -off, on_line, b)
-                a, b = b, a
+                cut = _clip_step(a, c, -inward[i, t, 0], -inward[i, t, 1], -off, on_line, b)
+                if cut >= 0:
+                    c = cut
+                    a, b = b, a
         g_r0, g_rows = _scan_polygon(a, c, height, gl, gr)
         for p in range(g_rows):
             rel = g_r0 + p - r0[i]
             if 0 <= rel < rows[i]:
                 glass_l[offset[i] + rel] = gl[p]
                 glass_r[offset[i] + rel] = gr[p]
+
+
+@_jit
+def glass_columns(slot, first, count, glass_l, glass_r):
+    """Per span, the columns [g0, g1) between its slot's inset ends (pure glass), as
+    :func:`vitrail._lead.glass_runs` rounds and clips them."""
     m = slot.shape[0]
     g0 = np.empty(m, np.int64)
     g1 = np.empty(m, np.int64)
@@ -2074,13 +2138,49 @@ def inset_runs(vertices, counts, inward, line_offset, half, height, on_line, off
 
 
 @_jit
-def lead_spans(first, count, g0, g1, row, cell, r0, w_out, counts, nx, ny, cc, half, lead,
-               glass):  # fmt: skip
-    """The lead of :func:`vitrail._lead.draw_lead` over spans (band rows from ``r0``):
-    each span's pixels outside its pure-glass run [g0, g1) get the coverage and blend of
-    the numpy code: per pixel, the largest over the cell's edges of the overlap of its
-    one-pixel box with the band of half-width ``half`` along the edge (normal ``nx, ny``,
-    offset ``cc``), clipped to [0, 1], then the blend, with its very float32 operations."""
+def _glass_rows(first, count, cell, a, b, colors, row_start, y0, y1, w_out, glass):
+    """The glass of rows [y0, y1) at each span's pixels of ``glass``: Gouraud,
+    ``clip(a + b * (column + 0.5), 0, 1)`` in float32 (``a`` with rows), or the flat
+    ``colors`` of the cells, with the very operations of
+    :func:`vitrail._render._draw_band`'s numpy code."""
+    channels = glass.shape[1]
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    shaded = a.shape[0] > 0
+    for r in range(y0, y1):
+        for k in range(row_start[r], row_start[r + 1]):
+            f = first[k]
+            p = r * w_out + f
+            if not shaded:
+                c = cell[k]
+                for i in range(count[k]):
+                    for ch in range(channels):
+                        glass[p + i, ch] = colors[c, ch]
+            elif channels == 3:  # unrolled (RGB), the same operations
+                a0, a1, a2 = a[k, 0], a[k, 1], a[k, 2]
+                b0, b1, b2 = b[k, 0], b[k, 1], b[k, 2]
+                for i in range(count[k]):
+                    x = np.float32(f + i) + np.float32(0.5)
+                    glass[p + i, 0] = min(max(a0 + b0 * x, zero), one)
+                    glass[p + i, 1] = min(max(a1 + b1 * x, zero), one)
+                    glass[p + i, 2] = min(max(a2 + b2 * x, zero), one)
+            else:
+                for i in range(count[k]):
+                    x = np.float32(f + i) + np.float32(0.5)
+                    for ch in range(channels):
+                        v = a[k, ch] + b[k, ch] * x
+                        glass[p + i, ch] = min(max(v, zero), one)
+
+
+@_jit
+def _lead_rows(first, count, g0, g1, cell, row_start, y0, y1, w_out, counts, nx, ny, cc, half,
+               lead, glass):  # fmt: skip
+    """The lead of :func:`vitrail._lead.draw_lead` over the spans of rows [y0, y1) of the
+    whole ``glass``: each span's pixels outside its pure-glass run [g0, g1) get the
+    coverage of the numpy code (per pixel, the largest over the cell's edges of the
+    overlap of its one-pixel box with the band of half-width ``half`` along the edge,
+    normal ``nx, ny``, offset ``cc``, clipped to [0, 1]) and its blend, with its very
+    float32 operations."""
     channels = glass.shape[1]
     cap = nx.shape[1]
     a = np.empty(cap, np.float32)
@@ -2089,35 +2189,72 @@ def lead_spans(first, count, g0, g1, row, cell, r0, w_out, counts, nx, ny, cc, h
     h = np.float32(0.5)
     zero = np.float32(0.0)
     one = np.float32(1.0)
-    for k in range(first.shape[0]):
-        f = first[k]
-        end = f + count[k]
-        if g0[k] == f and g1[k] == end:
-            continue
-        ce = cell[k]
-        m = counts[ce]
-        yc = row[k] + 0.5
-        for t in range(m):
-            a[t] = np.float32(nx[ce, t])
-            b[t] = np.float32(ny[ce, t] * yc - cc[ce, t])
-            hw[t] = np.float32(half[ce, t])
-        base = (row[k] - r0) * w_out
-        for piece in range(2):
-            c0 = f if piece == 0 else g1[k]
-            c1 = g0[k] if piece == 0 else end
-            for col in range(c0, c1):
-                x = np.float32(col + 0.5)
-                cov = -np.inf
-                for t in range(m):
-                    d = a[t] * x + b[t]
-                    c = min(d + h, hw[t]) - max(d - h, -hw[t])
-                    if c > cov:
-                        cov = c
-                cov = np.float32(min(max(cov, zero), one))
-                pix = base + col
-                for ch in range(channels):
-                    g = glass[pix, ch]
-                    glass[pix, ch] = g + (lead[ch] - g) * cov
+    for r in range(y0, y1):
+        yc = r + 0.5
+        base = r * w_out
+        for k in range(row_start[r], row_start[r + 1]):
+            f = first[k]
+            end = f + count[k]
+            if g0[k] == f and g1[k] == end:
+                continue
+            ce = cell[k]
+            m = counts[ce]
+            for t in range(m):
+                a[t] = np.float32(nx[ce, t])
+                b[t] = np.float32(ny[ce, t] * yc - cc[ce, t])
+                hw[t] = np.float32(half[ce, t])
+            for piece in range(2):
+                c0 = f if piece == 0 else g1[k]
+                c1 = g0[k] if piece == 0 else end
+                for col in range(c0, c1):
+                    x = np.float32(col + 0.5)
+                    cov = -np.inf
+                    for t in range(m):
+                        d = a[t] * x + b[t]
+                        c = min(d + h, hw[t]) - max(d - h, -hw[t])
+                        if c > cov:
+                            cov = c
+                    cov = np.float32(min(max(cov, zero), one))
+                    pix = base + col
+                    for ch in range(channels):
+                        g = glass[pix, ch]
+                        glass[pix, ch] = g + (lead[ch] - g) * cov
+
+
+@_jit
+def draw_rows(lo, hi, row_start, first, count, cell, a, b, colors, tie_pixel, tie_color,
+              tie_cell, alpha, g0, g1, counts, nx, ny, cc, half, lead, glass,
+              alpha_out):  # fmt: skip
+    """Output rows [lo, hi) as :func:`vitrail._render._draw_band` draws them: the glass of
+    their spans (Gouraud from ``a``, ``b`` (S, C), or flat ``colors`` when they are
+    (0, C)), their tie pixels, the lead (:func:`_lead_rows` with ``g0``, ``g1``; none when
+    (0,)), and the opacity (``alpha`` (N,); none when (0,)).  ``glass`` is
+    (H_out * W_out, C), ``alpha_out`` (H_out * W_out,) or unused, ``row_start``
+    (H_out + 1,) indexes the spans of each row.  Every pixel with the numpy code's very
+    float32 operations, in blocks of 8 rows (the lead reads the glass just drawn); each
+    row on its own: pieces of rows may run on several threads."""
+    height = row_start.shape[0] - 1
+    w_out = glass.shape[0] // max(height, 1)
+    for y0 in range(lo, hi, 8):
+        y1 = min(y0 + 8, hi)
+        _glass_rows(first, count, cell, a, b, colors, row_start, y0, y1, w_out, glass)
+        t0 = np.searchsorted(tie_pixel, y0 * w_out)
+        t1 = np.searchsorted(tie_pixel, y1 * w_out)
+        for t in range(t0, t1):
+            for ch in range(glass.shape[1]):
+                glass[tie_pixel[t], ch] = tie_color[t, ch]
+        if g0.shape[0] > 0:
+            _lead_rows(first, count, g0, g1, cell, row_start, y0, y1, w_out, counts, nx, ny,
+                       cc, half, lead, glass)  # fmt: skip
+        if alpha.shape[0] > 0:
+            for r in range(y0, y1):
+                for k in range(row_start[r], row_start[r + 1]):
+                    p = r * w_out + first[k]
+                    v = alpha[cell[k]]
+                    for i in range(count[k]):
+                        alpha_out[p + i] = v
+            for t in range(t0, t1):
+                alpha_out[tie_pixel[t]] = alpha[tie_cell[t]]
 
 
 @_jit

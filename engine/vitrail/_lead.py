@@ -51,11 +51,19 @@ def glass_runs(raster: Raster, spans: Spans, half: np.ndarray) -> tuple[np.ndarr
     """Per span, the columns [g0, g1) that no lead reaches (pure glass)."""
     v, valid = raster.vertices, raster.valid
     inward, line_offset = raster.edge_lines()
-    if _kernels.AVAILABLE:  # the same steps, cell by cell (numba)
-        return _kernels.inset_runs(
-            v, raster.counts, inward, line_offset, half, raster.out_shape[0], _ON_LINE,
-            spans.offset, spans.r0, spans.rows, spans.slot, spans.first, spans.count,
-        )  # fmt: skip
+    if _kernels.AVAILABLE:  # the same steps, cell by cell (numba), pieces on threads
+        total = int(spans.rows.sum())
+        glass_l = np.full(total, np.inf)
+        glass_r = np.full(total, -np.inf)
+
+        def inset(lo: int, hi: int) -> None:
+            _kernels.inset_rows(
+                lo, hi, v, raster.counts, inward, line_offset, half, raster.out_shape[0],
+                _ON_LINE, spans.offset, spans.r0, spans.rows, glass_l, glass_r,
+            )  # fmt: skip
+
+        _kernels.in_parallel(inset, len(raster.counts))
+        return _kernels.glass_columns(spans.slot, spans.first, spans.count, glass_l, glass_r)
     # Inset each edge by its half-width plus half a pixel (the anti-aliasing margin).
     inset = np.where(half > 0, half + 0.5, 0.0)
     inset_v, inset_a, inset_c = v, raster.diagram.across, raster.counts.copy()
@@ -108,18 +116,10 @@ def draw_lead(
 
     ``half`` is :func:`half_widths` in output pixels, ``runs`` :func:`glass_runs` and
     ``lead`` the ``(C,) float32`` lead colour; ``glass`` is the band's
-    ``(rows * W_out, C) float32`` glass.  numba's :func:`vitrail._kernels.lead_spans`
-    does it when available, with the very float32 operations of the numpy code below.
+    ``(rows * W_out, C) float32`` glass.  This is the numpy code; with numba,
+    :func:`vitrail._kernels.draw_rows` draws the lead with its very float32 operations.
     """
     w_out = raster.out_shape[1]
-    if _kernels.AVAILABLE:
-        nx, ny, cc = raster.lead_lines()
-        _kernels.lead_spans(
-            spans.first[s0:s1], spans.count[s0:s1], runs[0][s0:s1], runs[1][s0:s1],
-            spans.row[s0:s1], spans.cell[s0:s1], r0, w_out, raster.counts, nx, ny, cc, half,
-            lead, glass,
-        )  # fmt: skip
-        return
     g0, g1 = runs[0][s0:s1], runs[1][s0:s1]
     f = spans.first[s0:s1]
     end = f + spans.count[s0:s1]

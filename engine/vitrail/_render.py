@@ -24,6 +24,12 @@ input), then drawn in bands of rows by three passes:
 
 Widths are in input pixels and scale with the output.  Lead takes the opacity of the cell
 it lies in, so transparent parts of the image stay transparent.
+
+With numba (:mod:`vitrail._kernels`) the passes are compiled loops over the cells and
+rows, with the numpy code's very operations, so the pixels are the same bit for bit; the
+rows are then drawn all at once, in place, pieces of rows on several threads
+(:func:`vitrail._kernels.in_parallel`; each pixel is drawn by one, so the thread count
+changes nothing).
 """
 
 from __future__ import annotations
@@ -162,6 +168,9 @@ def render_mosaic(
     h_out, w_out = raster.out_shape
     out = np.empty((h_out, w_out, colors.shape[1]), np.float32)
     alpha_out = None if pattern.alpha is None else np.empty((h_out, w_out), np.float32)
+    if _kernels.AVAILABLE:  # no temporaries: every row at once, in place
+        _draw_rows(raster, plan, out, alpha_out)
+        return out, alpha_out
     band = max(1, _BAND_PIXELS // w_out)
     for r0 in range(0, h_out, band):
         _draw_band(raster, plan, r0, min(r0 + band, h_out), out, alpha_out)
@@ -200,8 +209,35 @@ class _Plan:
     lead: np.ndarray  # (C,) float32 lead colour
 
 
+def _draw_rows(raster: Raster, plan: _Plan, out, alpha_out) -> None:
+    """:func:`_draw_band` for all rows at once, compiled (:func:`_kernels.draw_rows`),
+    pieces of rows on :func:`vitrail._kernels.threads` threads."""
+    pattern, spans, ties = raster.pattern, plan.spans, plan.ties
+    h_out, w_out = raster.out_shape
+    c = pattern.colors.shape[1]
+    row_start = np.searchsorted(spans.row, np.arange(h_out + 1))
+    none = np.zeros((0, c), np.float32)
+    no_run = np.zeros(0, np.int64)
+    g0, g1 = plan.glass_runs if plan.glass_runs is not None else (no_run, no_run)
+    nx, ny, cc = raster.lead_lines()
+    tie_color = np.asarray(ties.color, np.float32)
+    alpha = np.zeros(0, np.float32) if alpha_out is None else pattern.alpha
+    alpha_flat = np.zeros(0, np.float32) if alpha_out is None else alpha_out.reshape(-1)
+    glass = out.reshape(h_out * w_out, c)
+
+    def draw(lo: int, hi: int) -> None:
+        _kernels.draw_rows(
+            lo, hi, row_start, spans.first, spans.count, spans.cell,
+            spans.a if plan.shaded else none, spans.b if plan.shaded else none,
+            pattern.colors, ties.pixel, tie_color, ties.cell, alpha, g0, g1, raster.counts,
+            nx, ny, cc, plan.half, plan.lead, glass, alpha_flat,
+        )  # fmt: skip
+
+    _kernels.in_parallel(draw, h_out)
+
+
 def _draw_band(raster: Raster, plan: _Plan, r0: int, r1: int, out, alpha_out) -> None:
-    """Draw output rows [r0, r1) into ``out`` and ``alpha_out``."""
+    """Draw output rows [r0, r1) into ``out`` and ``alpha_out`` (the numpy code)."""
     pattern, spans, ties = raster.pattern, plan.spans, plan.ties
     w_out = raster.out_shape[1]
     s0, s1 = np.searchsorted(spans.row, [r0, r1])
@@ -209,15 +245,7 @@ def _draw_band(raster: Raster, plan: _Plan, r0: int, r1: int, out, alpha_out) ->
     count = spans.count[s0:s1]
     rows = r1 - r0
     c = pattern.colors.shape[1]
-    in_place = _kernels.AVAILABLE
-    if in_place:
-        glass = out[r0:r1].reshape(rows * w_out, c)  # a view: drawn in place
-        if plan.shaded:
-            a, b = spans.a[s0:s1], spans.b[s0:s1]
-            _kernels.shade_spans(spans.first[s0:s1], count, a, b, glass)
-        else:
-            _kernels.fill_spans(count, cell, pattern.colors, glass)
-    elif plan.shaded:
+    if plan.shaded:
         glass = np.repeat(spans.a[s0:s1], count, axis=0).reshape(rows, w_out, c)
         slope = np.repeat(spans.b[s0:s1], count, axis=0).reshape(rows, w_out, c)
         xs = (np.arange(w_out, dtype=np.float32) + np.float32(0.5))[None, :, None]
@@ -234,14 +262,8 @@ def _draw_band(raster: Raster, plan: _Plan, r0: int, r1: int, out, alpha_out) ->
         glass[tie_pix] = ties.color[t0:t1]
     if plan.glass_runs is not None:
         draw_lead(raster, spans, s0, s1, r0, plan.half, plan.glass_runs, plan.lead, glass)
-    if not in_place:
-        out[r0:r1] = glass.reshape(rows, w_out, c)
-    if alpha_out is not None and in_place:
-        alpha = alpha_out[r0:r1].reshape(rows * w_out, 1)
-        _kernels.fill_spans(count, cell, pattern.alpha.reshape(-1, 1), alpha)
-        if len(tie_pix):
-            alpha[tie_pix, 0] = pattern.alpha[ties.cell[t0:t1]]
-    elif alpha_out is not None:
+    out[r0:r1] = glass.reshape(rows, w_out, c)
+    if alpha_out is not None:
         alpha = np.repeat(pattern.alpha[cell], count)
         if len(tie_pix):
             alpha[tie_pix] = pattern.alpha[ties.cell[t0:t1]]
