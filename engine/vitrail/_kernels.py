@@ -2594,30 +2594,9 @@ def reference_sums(flat, weight, wc, q):
 @_jit
 def cell_boxes(labels, xy, out):
     """(N, 4) y0, y1, x0, x1 of each cell's bounding box in one pass over the labels
-    (:func:`vitrail._optimize._cell_boxes`); a cell with no pixel gets its site's pixel."""
-    n = xy.shape[0]
-    for i in range(n):
-        out[i, 0] = labels.shape[0]
-        out[i, 1] = -1
-        out[i, 2] = labels.shape[1]
-        out[i, 3] = -1
-    for y in range(labels.shape[0]):
-        for x in range(labels.shape[1]):
-            k = labels[y, x]
-            if y < out[k, 0]:
-                out[k, 0] = y
-            if y + 1 > out[k, 1]:
-                out[k, 1] = y + 1
-            if x < out[k, 2]:
-                out[k, 2] = x
-            if x + 1 > out[k, 3]:
-                out[k, 3] = x + 1
-    for i in range(n):
-        if out[i, 1] < 0:
-            out[i, 0] = xy[i, 1]
-            out[i, 1] = xy[i, 1] + 1
-            out[i, 2] = xy[i, 0]
-            out[i, 3] = xy[i, 0] + 1
+    (:func:`vitrail._optimize._cell_boxes`); a cell with no pixel gets its site's pixel.
+    The pass of :func:`cell_reach`, its reaches left unused."""
+    cell_reach(labels, xy, np.zeros(xy.shape[0], np.int64), out)
 
 
 # --- relocation ---
