@@ -1348,28 +1348,8 @@ def clip_polygons(sub, lab, cnt, normal, offset, label, on_line, out, out_lab, n
     :func:`vitrail._diagram.clip_convex` (see there), with its very operations, into
     ``out``/``out_lab`` ((M, 2 V, 2) zeros / (M, 2 V) padding) and ``new_cnt``."""
     for k in range(cnt.shape[0]):
-        c = cnt[k]
-        nx = normal[k, 0]
-        ny = normal[k, 1]
-        off = offset[k]
-        m = 0
-        for t in range(c):
-            tn = t + 1 if t + 1 < c else 0
-            side = sub[k, t, 0] * nx + sub[k, t, 1] * ny - off
-            side_n = sub[k, tn, 0] * nx + sub[k, tn, 1] * ny - off
-            inside = side <= on_line
-            if inside:
-                out[k, m, 0] = sub[k, t, 0]
-                out[k, m, 1] = sub[k, t, 1]
-                out_lab[k, m] = lab[k, t]
-                m += 1
-            if inside != (side_n <= on_line):
-                frac = side / (side - side_n)
-                for d in range(2):
-                    out[k, m, d] = sub[k, t, d] + (sub[k, tn, d] - sub[k, t, d]) * frac
-                out_lab[k, m] = label[k] if inside else lab[k, t]
-                m += 1
-        new_cnt[k] = m
+        new_cnt[k] = _clip_core(sub[k], lab[k], cnt[k], normal[k, 0], normal[k, 1],
+                                offset[k], label[k], on_line, out[k], out_lab[k], True)  # fmt: skip
 
 
 @_jit
@@ -1427,22 +1407,8 @@ def _clip_step(src, c, nx, ny, off, on_line, dst):
     :func:`clip_polygons` (labels aside)."""
     if not _cuts(src, c, nx, ny, off, on_line):
         return -1
-    m = 0
-    for t in range(c):
-        tn = t + 1 if t + 1 < c else 0
-        side = src[t, 0] * nx + src[t, 1] * ny - off
-        side_n = src[tn, 0] * nx + src[tn, 1] * ny - off
-        inside = side <= on_line
-        if inside:
-            dst[m, 0] = src[t, 0]
-            dst[m, 1] = src[t, 1]
-            m += 1
-        if inside != (side_n <= on_line):
-            frac = side / (side - side_n)
-            for d in range(2):
-                dst[m, d] = src[t, d] + (src[tn, d] - src[t, d]) * frac
-            m += 1
-    return m
+    none = np.empty(0, np.int64)  # no labels (a global array would be read-only)
+    return _clip_core(src, none, c, nx, ny, off, 0, on_line, dst, none, False)
 
 
 @_jit
@@ -1458,6 +1424,14 @@ def _cuts(src, c, nx, ny, off, on_line):
 def _clip_step_labelled(src, src_lab, c, nx, ny, off, label, on_line, dst, dst_lab):
     """:func:`_clip_step` carrying the edge labels as :func:`clip_polygons` does (without
     the test for no cut: a Delaunay neighbour's bisector nearly always cuts)."""
+    return _clip_core(src, src_lab, c, nx, ny, off, label, on_line, dst, dst_lab, True)
+
+
+@_jit
+def _clip_core(src, src_lab, c, nx, ny, off, label, on_line, dst, dst_lab, labelled):
+    """The Sutherland-Hodgman step of :func:`_clip_step` and :func:`clip_polygons`: the
+    vertices inside, and a cut point where an edge crosses the line, in order; with
+    ``labelled``, the edge labels too (the new edge along the line gets ``label``)."""
     m = 0
     for t in range(c):
         tn = t + 1 if t + 1 < c else 0
@@ -1467,13 +1441,15 @@ def _clip_step_labelled(src, src_lab, c, nx, ny, off, label, on_line, dst, dst_l
         if inside:
             dst[m, 0] = src[t, 0]
             dst[m, 1] = src[t, 1]
-            dst_lab[m] = src_lab[t]
+            if labelled:
+                dst_lab[m] = src_lab[t]
             m += 1
         if inside != (side_n <= on_line):
             frac = side / (side - side_n)
             for d in range(2):
                 dst[m, d] = src[t, d] + (src[tn, d] - src[t, d]) * frac
-            dst_lab[m] = label if inside else src_lab[t]
+            if labelled:
+                dst_lab[m] = label if inside else src_lab[t]
             m += 1
     return m
 
