@@ -659,11 +659,10 @@ def test_estimate_is_the_same_in_any_number_of_groups():
     ref, xy = _random_case(4, 47, 61, 90)
     state = opt.State(ref, xy, compiled_labels(xy, ref.shape), "mean")
     out = []
-    for groups, kernel in ((1, _kernels.estimate_moves), (2, _kernels.estimate_moves.py_func),
-                           (3, _kernels.estimate_moves), (8, _kernels.estimate_moves)):  # fmt: skip
+    for groups in (1, 2, 3, 8):
         into = np.zeros((8, len(xy))), np.zeros((8, len(xy)))
-        kernel(state.labels.reshape(-1), ref.shape[1], ref.color, ref.w,
-               state.colors.astype(np.float32), *into, groups)  # fmt: skip
+        _kernels.estimate_moves(state.labels.reshape(-1), ref.shape[1], ref.color, ref.w,
+                                state.colors.astype(np.float32), *into, groups)  # fmt: skip
         out.append(into[0] + into[1])
     for dE in out[1:]:
         np.testing.assert_array_equal(dE, out[0])
