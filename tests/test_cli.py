@@ -196,3 +196,29 @@ def test_two_outputs_with_one_name_are_refused_before_any_work(photo, tmp_path, 
     err = capsys.readouterr().err
     assert f"-o and {name} both name {out}" in err and "give each its own name" in err
     assert not out.exists()
+
+
+def test_png_compression_changes_the_file_not_the_pixels(tmp_path, photo, capsys):
+    # A picture with smooth shading, where zlib's effort shows in the size.
+    y, x = np.mgrid[0:96, 0:128]
+    noise = np.random.default_rng(3).integers(0, 3, (96, 128, 3))
+    shaded = np.stack([x * 2, y * 2, (x + y)], axis=2) + noise
+    src = tmp_path / "shaded.png"
+    write_image(src, shaded.astype(np.uint8))
+    sizes = {}
+    pixels = {}
+    for level in ("fast", "small"):
+        out = tmp_path / f"{level}.png"
+        args = ["mosaic", str(src), "-o", str(out), "--png-compression", level, *FAST]
+        assert main(args) == 0
+        sizes[level] = out.stat().st_size
+        pixels[level] = np.asarray(Image.open(out))
+    np.testing.assert_array_equal(pixels["fast"], pixels["small"])
+    assert sizes["small"] < sizes["fast"]
+    with pytest.raises(SystemExit) as stop:
+        main(["mosaic", str(src), "-o", str(tmp_path / "x.png"), "--png-compression", "9"])
+    assert stop.value.code == 2
+    assert "--png-compression: invalid choice" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="png_compression 'best'"):
+        write_image(tmp_path / "y.png", shaded.astype(np.uint8), png_compression="best")
+    assert not (tmp_path / "y.png").exists()

@@ -28,6 +28,7 @@ from ._common import (
     add_max_megapixels,
     add_memory_option,
     add_output_options,
+    add_png_compression,
     add_schema_options,
     say,
 )
@@ -98,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SVG",
         help="also write a numbered cutting pattern with a glass colour legend",
     )
+    add_png_compression(m)
     add_max_megapixels(m)
     add_memory_option(m)
     add_output_options(m)
@@ -108,6 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument(
         "-o", "--output", metavar="OUT", default="vitrail-demo.png", help="[default %(default)s]"
     )
+    add_png_compression(d)
     add_output_options(d)
     add_schema_options(d, skip_groups=("animation",))
     d.set_defaults(run=_runs("mosaic", "run_demo"))

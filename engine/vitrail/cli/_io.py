@@ -52,6 +52,11 @@ _FORMATS = {".jpg": "JPEG", ".jpeg": "JPEG", ".tif": "TIFF", ".tiff": "TIFF"}
 _ORIENTATION = 0x0112  # EXIF tag
 # Formats whose files can hold an ICC profile (Pillow writes it for these).
 _ICC_FORMATS = {"PNG", "JPEG", "TIFF", "WEBP"}
+#: How 8-bit PNG files are compressed (``--png-compression``): "fast", zlib's run-length
+#: strategy after PNG's row filters, writes a mosaic about 3x faster than Pillow's default
+#: (level 6) in files about 8% larger; "small" is zlib's level 9 (GIMP's default), about
+#: 5% smaller than level 6 and about 9x slower.
+PNG_COMPRESSION = {"fast": {"compress_type": zlib.Z_RLE}, "small": {"compress_level": 9}}
 
 
 @dataclass(frozen=True)
@@ -405,12 +410,18 @@ def encode_image(
     *,
     icc_profile: bytes | None = None,
     quality: int = 92,
+    png_compression: str = "fast",
 ) -> bytes:
     """The bytes of the file ``write_image`` writes at ``path`` (the suffix picks the type).
 
     uint16 arrays are written as 16-bit PNG or TIFF; JPEG has no alpha, so it is dropped
-    there.  Float arrays are written as 16 bits where the format can, else 8.
+    there.  Float arrays are written as 16 bits where the format can, else 8.  8-bit PNG
+    is compressed as ``png_compression`` says (a key of :data:`PNG_COMPRESSION`).
     """
+    if png_compression not in PNG_COMPRESSION:
+        raise ValueError(
+            f"png_compression {png_compression!r}: use one of " + ", ".join(PNG_COMPRESSION)
+        )
     from PIL import Image
 
     path = Path(path)
@@ -440,6 +451,8 @@ def encode_image(
     im = Image.fromarray(a)
     fmt = _FORMATS.get(suffix, suffix[1:].upper())
     kw = {"quality": quality} if fmt in ("JPEG", "WEBP") else {}
+    if fmt == "PNG":
+        kw.update(PNG_COMPRESSION[png_compression])
     if icc and fmt in _ICC_FORMATS:
         kw["icc_profile"] = icc
     buf = io.BytesIO()
@@ -480,9 +493,13 @@ def write_image(
     *,
     icc_profile: bytes | None = None,
     quality: int = 92,
+    png_compression: str = "fast",
 ) -> None:
     """Write ``image`` to ``path`` in the format its suffix names, atomically.
 
     See :func:`encode_image`; ``icc_profile`` is embedded where the format can hold it.
     """
-    write_atomic(path, encode_image(path, image, icc_profile=icc_profile, quality=quality))
+    data = encode_image(
+        path, image, icc_profile=icc_profile, quality=quality, png_compression=png_compression
+    )
+    write_atomic(path, data)

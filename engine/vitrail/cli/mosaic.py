@@ -395,11 +395,16 @@ def _one(args, job: _Job, params: Params, layout: Pattern | None, bar: ProgressB
 
     def main_output() -> None:
         if out is None:
-            _to_stdout(args.format or "png", pattern, params, image, icc)
+            _to_stdout(args.format or "png", pattern, params, image, icc, args.png_compression)
         elif out.suffix.lower() == ".svg":
             _write_svg(out, pattern, params, cutting=False)
         else:
-            write_image(out, _mosaic.render(pattern, params, like=image), icc_profile=icc)
+            write_image(
+                out,
+                _mosaic.render(pattern, params, like=image),
+                icc_profile=icc,
+                png_compression=args.png_compression,
+            )
 
     steps = {
         "-o": main_output,
@@ -427,7 +432,9 @@ def _one(args, job: _Job, params: Params, layout: Pattern | None, bar: ProgressB
     return failed
 
 
-def _to_stdout(fmt: str, pattern: Pattern, params: Params, image, icc: bytes | None) -> None:
+def _to_stdout(
+    fmt: str, pattern: Pattern, params: Params, image, icc: bytes | None, png_compression: str
+) -> None:
     """The mosaic as one file's bytes on standard output (no temporary file: a reader of
     a pipe takes the bytes as they come, and an error leaves the stream short)."""
     if fmt == "svg":
@@ -436,7 +443,12 @@ def _to_stdout(fmt: str, pattern: Pattern, params: Params, image, icc: bytes | N
         data = mosaic_svg(pattern, params).encode()
     else:
         picture = _mosaic.render(pattern, params, like=image)
-        data = encode_image(Path("standard output" + _FORMAT_SUFFIX[fmt]), picture, icc_profile=icc)
+        data = encode_image(
+            Path("standard output" + _FORMAT_SUFFIX[fmt]),
+            picture,
+            icc_profile=icc,
+            png_compression=png_compression,
+        )
     stream = sys.stdout.buffer
     try:
         stream.write(data)
@@ -476,7 +488,9 @@ def run_demo(args: argparse.Namespace) -> int:
     check_glass_shows(image.shape[:2], params)  # before the work, not after it
     pattern = _mosaic.optimize(image, params, progress=bar)
     bar("rendering", 0.0)
-    write_image(out, _mosaic.render(pattern, params, like=image))
+    write_image(
+        out, _mosaic.render(pattern, params, like=image), png_compression=args.png_compression
+    )
     bar.done()
     log.info("vitrail: %d cells, %s", len(pattern), format_times(bar.times()))
     if not args.quiet:
