@@ -834,6 +834,7 @@ def _local_compiled(
         paper,
     )  # fmt: skip
     moves = evaluations = again = regrown = done = 0
+    results = _GroupResults(0)
     for sweep in range(sweeps):
         report("local step", sweep / max(sweeps, 1))
         start = energy
@@ -841,7 +842,8 @@ def _local_compiled(
         touched = np.zeros(n, bool)
         for sites in grouping.batches(active, rng):
             stamp += 1
-            out = _GroupResults(len(sites))
+            results = results.room(len(sites))
+            out = results.first(len(sites))
 
             visit = np.argsort(xy[sites, 1] * w + xy[sites, 0])  # by rows: fewer cache misses
 
@@ -873,7 +875,11 @@ def _local_compiled(
 
 
 class _GroupResults:
-    """What :func:`vitrail._kernels.evaluate_sites` leaves per site of a group."""
+    """What :func:`vitrail._kernels.evaluate_sites` leaves per site of a group.
+
+    One set serves every group of a local step (:meth:`room`, :meth:`first`): fresh
+    arrays for each group, some 8 KB a site, cost more in page faults than the kernels
+    spend writing them (about 0.3-1 s of a 12 Mpx optimisation)."""
 
     def __init__(self, nb: int) -> None:
         keep, reads = _kernels._KEEP_CHANGES, _kernels._KEEP_READS
@@ -892,6 +898,21 @@ class _GroupResults:
         self.keep_partner = np.empty((nb, _kernels._KEEP_PARTNERS), np.int64)
         self.keep_part = np.empty((nb, _kernels._KEEP_PARTNERS, 5))
         self.regrown = np.zeros(nb, np.int64)
+
+    def room(self, nb: int) -> _GroupResults:
+        """These results if they hold ``nb`` sites, else new ones that do (with room to
+        spare, so that a few larger groups do not each allocate)."""
+        if nb <= len(self.best):
+            return self
+        return _GroupResults(max(nb, 2 * len(self.best)))
+
+    def first(self, nb: int) -> _GroupResults:
+        """The first ``nb`` sites' rows (views; ``regrown`` zeroed)."""
+        out = object.__new__(_GroupResults)
+        for name, array in vars(self).items():
+            setattr(out, name, array[:nb])
+        out.regrown[:] = 0
+        return out
 
     def arrays(self) -> tuple:
         """Everything but ``regrown``, in the kernels' order."""
