@@ -249,7 +249,11 @@ _POOL = None
 _PARALLEL = threading.Lock()
 _POOL_LOCK = threading.Lock()
 #: Sites evaluated per task: fewer, and handing tasks to threads costs more than it saves.
-_TASK_SITES = 32
+_TASK_SITES = 8
+#: Pieces per thread: the threads wait for the last piece at the end of each call, on
+#: average half a piece, so a call is cut finer than one piece a thread (8 pieces a thread
+#: left a core idle for some 6% of a local step; 32 leave under 2%).
+_PIECES_PER_THREAD = 32
 
 
 def in_parallel(task, count: int) -> None:
@@ -270,7 +274,7 @@ def in_parallel(task, count: int) -> None:
 
             _POOL = ThreadPoolExecutor(n - 1, thread_name_prefix="vitrail")
         pool = _POOL
-    pieces = min(4 * n, max(count // _TASK_SITES, 1))
+    pieces = min(_PIECES_PER_THREAD * n, max(count // _TASK_SITES, 1))
     bounds = [count * k // pieces for k in range(pieces + 1)]
     taken = iter(range(pieces))
     lock = threading.Lock()
