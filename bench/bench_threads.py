@@ -7,7 +7,8 @@ Three tables, printed and written to bench/out/threads.md:
 
 * **Local step, 1 and 2 threads** (``vitrail._kernels.set_threads``): from the sites after
   the global step (default options), the local step alone, on one thread and on two, the
-  best of ``--runs`` runs each; the speed-up and whether both ended with the same sites.
+  best of ``--runs`` runs each (the two alternating); the speed-up and whether both ended
+  with the same sites.
 * **Whole optimisation at 12 Mpx** (path, 4380x2740, 30,000 cells, default options: the
   mean rule, detail, relocation), in a process of its own: seconds per stage and peak
   memory (max RSS).
@@ -70,15 +71,18 @@ def local_step_threads(width: int, height: int, cells: int, runs: int) -> dict:
 
     run()  # loads the compiled loops
     out = {"size": f"{width}x{height}", "cells": len(start)}
+    times = {1: [], 2: []}
+    digests = {1: set(), 2: set()}
     try:
-        for threads in (1, 2):
-            _kernels.set_threads(threads)
-            times, digests = [], set()
-            for _ in range(runs):
+        # Alternating, so that a slow spell of a shared machine hits both counts alike.
+        for _ in range(runs):
+            for threads in (1, 2):
+                _kernels.set_threads(threads)
                 t, digest, record = run()
-                times.append(t)
-                digests.add(digest)
-            out[threads] = {"s": min(times), "sites": digests, "record": record}
+                times[threads].append(t)
+                digests[threads].add(digest)
+                out[threads] = {"s": min(times[threads]), "sites": digests[threads]}
+                out[threads]["record"] = record
     finally:
         _kernels.set_threads(None)
     return out
@@ -214,7 +218,12 @@ def main(argv=None) -> int:
                 f"{'yes' if c['sites'] == p['sites'] else 'NO'} |"
             )
             print(lines[-1], flush=True)
-    lines += ["", f"Machine: {os.cpu_count()} cores; times are wall seconds.", ""]
+    lines += [
+        "",
+        f"Machine: {os.cpu_count()} cores; times are wall seconds; the local step's are the "
+        f"best of {args.runs} runs each, 1 and 2 threads alternating.",
+        "",
+    ]
     Path(args.output).parent.mkdir(parents=True, exist_ok=True)
     Path(args.output).write_text("\n".join(lines))
     print("\n".join(lines))
