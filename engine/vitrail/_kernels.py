@@ -252,7 +252,7 @@ _POOL_LOCK = threading.Lock()
 _TASK_SITES = 8
 #: Pieces per thread: the threads wait for the last piece at the end of each call, on
 #: average half a piece, so a call is cut finer than one piece a thread (8 pieces a thread
-#: left a core idle for some 6% of a local step; 32 leave under 2%).
+#: left a core idle for 5-7% of a parallel evaluation; 32 leave about 3%).
 _PIECES_PER_THREAD = 32
 
 

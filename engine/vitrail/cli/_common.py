@@ -324,13 +324,14 @@ def add_max_megapixels(parser: argparse.ArgumentParser, what: str = "images") ->
 
 
 def add_png_compression(parser: argparse.ArgumentParser) -> None:
-    """``--png-compression``: how 8-bit PNG outputs are compressed."""
+    """``--png-compression``: how 8-bit PNG outputs are compressed (the keys of
+    :data:`vitrail.cli._io.PNG_COMPRESSION`, not imported here: ``--help`` loads no numpy)."""
     parser.add_argument(
         "--png-compression",
         choices=("fast", "small"),
         default="fast",
         help="8-bit PNG output: fast (about 3x faster to write than zlib's usual level 6, "
-        "files about 8%% larger) or small (zlib level 9, as GIMP writes: about 5%% smaller "
+        "files 8-14%% larger) or small (zlib level 9, as GIMP writes: 3-5%% smaller "
         "than level 6, several times slower) [default %(default)s]",
     )
 

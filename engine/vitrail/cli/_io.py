@@ -54,8 +54,8 @@ _ORIENTATION = 0x0112  # EXIF tag
 _ICC_FORMATS = {"PNG", "JPEG", "TIFF", "WEBP"}
 #: How 8-bit PNG files are compressed (``--png-compression``): "fast", zlib's run-length
 #: strategy after PNG's row filters, writes a mosaic about 3x faster than Pillow's default
-#: (level 6) in files about 8% larger; "small" is zlib's level 9 (GIMP's default), about
-#: 5% smaller than level 6 and about 9x slower.
+#: (level 6) in files 8-14% larger; "small" is zlib's level 9 (GIMP's default), 3-5%
+#: smaller than level 6 and about 9x slower.
 PNG_COMPRESSION = {"fast": {"compress_type": zlib.Z_RLE}, "small": {"compress_level": 9}}
 
 
