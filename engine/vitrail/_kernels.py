@@ -2903,42 +2903,13 @@ def square_of_table(table, count):
     n = table.shape[0]
     mark = np.full(n, -1, np.int64)
     ptr = np.zeros(n + 1, np.int64)
+    none = np.empty(0, np.int64)
     for i in range(n):
-        c = 0
-        if count[i] > 0:
-            mark[i] = i
-            c = 1
-        for a in range(count[i]):
-            u = table[i, a]
-            if mark[u] != i:
-                mark[u] = i
-                c += 1
-            for b in range(count[u]):
-                v = table[u, b]
-                if mark[v] != i:
-                    mark[v] = i
-                    c += 1
-        ptr[i + 1] = ptr[i] + c
+        ptr[i + 1] = _square_row(i, table, count, mark, none, ptr[i])
     nbrs = np.empty(ptr[n], np.int64)
     mark[:] = -1
     for i in range(n):
-        c = ptr[i]
-        if count[i] > 0:
-            mark[i] = i
-            nbrs[c] = i
-            c += 1
-        for a in range(count[i]):
-            u = table[i, a]
-            if mark[u] != i:
-                mark[u] = i
-                nbrs[c] = u
-                c += 1
-            for b in range(count[u]):
-                v = table[u, b]
-                if mark[v] != i:
-                    mark[v] = i
-                    nbrs[c] = v
-                    c += 1
+        c = _square_row(i, table, count, mark, nbrs, ptr[i])
         for a in range(ptr[i] + 1, c):  # insertion sort: a row holds some twenty
             v = nbrs[a]
             b = a - 1
@@ -2947,6 +2918,34 @@ def square_of_table(table, count):
                 b -= 1
             nbrs[b + 1] = v
     return ptr, nbrs
+
+
+@_jit
+def _square_row(i, table, count, mark, out, c):
+    """Row ``i`` of :func:`square_of_table`'s graph, unsorted (i if it has neighbours,
+    its neighbours and theirs, each once: ``mark[v] == i`` once taken), into ``out`` from
+    ``c`` (only counted where ``out`` is empty); returns the row's end."""
+    write = out.shape[0] > 0
+    if count[i] > 0:
+        mark[i] = i
+        if write:
+            out[c] = i
+        c += 1
+    for a in range(count[i]):
+        u = table[i, a]
+        if mark[u] != i:
+            mark[u] = i
+            if write:
+                out[c] = u
+            c += 1
+        for b in range(count[u]):
+            v = table[u, b]
+            if mark[v] != i:
+                mark[v] = i
+                if write:
+                    out[c] = v
+                c += 1
+    return c
 
 
 @_pjit
