@@ -2038,24 +2038,10 @@ def _scan_polygon(poly, c, height, xl, xr):
     for p in range(rows):
         xl[p] = 0.0
         xr[p] = 0.0
-    for t in range(c):
-        tn = t + 1 if t + 1 < c else 0
-        x0 = poly[t, 0]
-        y0 = poly[t, 1]
-        x1 = poly[tn, 0]
-        y1 = poly[tn, 1]
-        a = min(max(math.ceil(min(y0, y1) - 0.5), 0), height)
-        b = min(max(math.ceil(max(y0, y1) - 0.5), 0), height)
-        lo = min(x0, x1)
-        hi = max(x0, x1)
-        right = y1 > y0
-        for r in range(a, b):
-            u = (r + 0.5 - y0) / (y1 - y0)
-            x = min(max(x0 + (x1 - x0) * u, lo), hi)
-            if right:
-                xr[r - r0] = x
-            else:
-                xl[r - r0] = x
+    no_shade = np.empty((0, 1), np.float64)
+    scan_edges(poly[:c].reshape(1, c, 2), np.full(1, c), height, np.zeros(1, np.int64),
+               np.full(1, r0), np.empty((0, 1, 1), np.float64), xl, xr, no_shade,
+               no_shade)  # fmt: skip
     return r0, rows
 
 
@@ -2925,27 +2911,25 @@ def _square_row(i, table, count, mark, out, c):
     """Row ``i`` of :func:`square_of_table`'s graph, unsorted (i if it has neighbours,
     its neighbours and theirs, each once: ``mark[v] == i`` once taken), into ``out`` from
     ``c`` (only counted where ``out`` is empty); returns the row's end."""
-    write = out.shape[0] > 0
     if count[i] > 0:
-        mark[i] = i
-        if write:
-            out[c] = i
-        c += 1
+        c = _take(i, i, mark, out, c)
     for a in range(count[i]):
         u = table[i, a]
-        if mark[u] != i:
-            mark[u] = i
-            if write:
-                out[c] = u
-            c += 1
+        c = _take(u, i, mark, out, c)
         for b in range(count[u]):
-            v = table[u, b]
-            if mark[v] != i:
-                mark[v] = i
-                if write:
-                    out[c] = v
-                c += 1
+            c = _take(table[u, b], i, mark, out, c)
     return c
+
+
+@_jit
+def _take(v, i, mark, out, c):
+    """:func:`_square_row`: cell ``v`` into row ``i`` at ``c`` unless there already."""
+    if mark[v] == i:
+        return c
+    mark[v] = i
+    if out.shape[0] > 0:
+        out[c] = v
+    return c + 1
 
 
 @_pjit
