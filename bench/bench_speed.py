@@ -20,8 +20,11 @@ rows per size:
   dependency of vitrail; without that Python its rows are left out.
 
 Before the timed runs each command runs once on a small image, so that numba's on-disk
-cache of the compiled loops is written (a fresh install compiles them once) and both
-tools' files are in the page cache.  Start-up rows come first: ``vitrail --help`` and
+cache of the compiled loops is written (a fresh install compiles them once), Python's
+bytecode cache of every module a run imports is written (a user's ``pip install`` writes it;
+this warm-up runs without ``PYTHONDONTWRITEBYTECODE``, which an editable install on a
+machine that sets it would otherwise never get past: vitrail's modules alone took about
+0.1 s a process to compile) and both tools' files are in the page cache.  Start-up rows come first: ``vitrail --help`` and
 ``--version`` as processes, and the import time (``python -X importtime``: the cumulative
 time of the top-level imports the code makes, less Python's own start-up) of what a still
 image needs.  The table is printed and written to bench/out/speed.md.
@@ -60,6 +63,12 @@ IMPORTS = {
     "import vitrail; vitrail.Params": "import vitrail; vitrail.Params",
     "from vitrail import _mosaic": "from vitrail import _mosaic",
 }
+
+
+def cached_bytecode_env() -> dict:
+    """This environment, less ``PYTHONDONTWRITEBYTECODE``: a child run with it writes the
+    ``__pycache__`` of what it imports, as Python does by default."""
+    return {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
 
 
 def run_process(argv: list[str], env: dict | None = None) -> tuple[float, float]:
@@ -239,9 +248,12 @@ def main() -> None:
 
     # Warm-up, untimed: numba's cache of the compiled loops, both tools' files.
     small = write_input("astronaut", 128, 128, folder)
-    run_process([*vitrail, "mosaic", str(small), "-q", "-o", str(folder / "warm.png")])
+    env = cached_bytecode_env()
+    warm = folder / "warm.png"
+    run_process([*vitrail, "mosaic", str(small), "-q", "-o", str(warm)], env)
+    run_process([*vitrail, "--help"], env)
     if gmic:
-        run_process([gmic, "-c", GMIC_CODE, str(small), GMIC_COMMAND, str(folder / "warm.png")])
+        run_process([gmic, "-c", GMIC_CODE, str(small), GMIC_COMMAND, str(warm)], env)
 
     rows = startup_rows(vitrail, args.runs, folder)
     for size in sizes:
