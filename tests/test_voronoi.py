@@ -80,3 +80,30 @@ def test_tie_rule_with_many_cocircular_sites():
         np.testing.assert_array_equal(
             CpuBackend().labels(xy, (31, 31)), brute_force_labels(xy, (31, 31))
         )
+
+
+@pytest.mark.parametrize("layout", ["grid", "line", "random"])
+def test_site_neighbours_hold_every_cell_sharing_an_edge(layout):
+    """Whatever qhull does with the set (a grid: cocircular; a line: refused without the
+    joggle), every pair of sites whose Voronoi cells share an edge is listed."""
+    from vitrail._voronoi import site_neighbours
+
+    if layout == "grid":
+        gy, gx = np.mgrid[0:60:6, 0:60:6]
+        xy = np.stack([gx.ravel(), gy.ravel()], 1)
+    elif layout == "line":
+        xy = np.stack([np.arange(0, 120, 7), np.full(18, 4)], 1)
+    else:
+        xy = np.unique(np.random.default_rng(1).integers(0, 80, (60, 2)), axis=0)
+    indptr, indices = site_neighbours(xy)
+    listed = {(i, int(j)) for i in range(len(xy)) for j in indices[indptr[i] : indptr[i + 1]]}
+    # Two cells owning neighbouring samples of a fine grid share an edge (the samples
+    # are off the lines of sites, so never on a corner where four cells meet).
+    ys, xs = np.mgrid[-3.9:130:0.25, -3.9:130:0.25]
+    d = (xs[..., None] - xy[:, 0]) ** 2 + (ys[..., None] - xy[:, 1]) ** 2
+    owner = d.argmin(axis=-1)
+    pairs = set()
+    for a, b in ((owner[:, 1:], owner[:, :-1]), (owner[1:], owner[:-1])):
+        m = a != b
+        pairs |= set(zip(a[m].tolist(), b[m].tolist(), strict=True))
+    assert pairs <= listed

@@ -11,9 +11,9 @@ the candidate rules below rule out:
 
 * up to ``_ALL_PAIRS`` sites: every other site;
 * collinear sites: the two sites next along the line (the cells are strips);
-* otherwise the Delaunay neighbours (scipy/qhull with the ``QJ`` joggle, so cocircular
-  and nearly collinear sets still triangulate).  A neighbour lost to the joggle shares
-  only a point (a zero-length edge) with the cell, which changes no polygon.
+* otherwise the Delaunay neighbours (scipy/qhull, :func:`vitrail._voronoi.triangulate`:
+  cocircular sets triangulated, sets qhull refuses joggled).  A neighbour lost to either
+  shares only a point (a zero-length edge) with the cell, which changes no polygon.
 
 Coordinates are continuous image coordinates: x to the right, y down, the image spans
 [0, W] x [0, H] and pixel (row i, column j) has its centre at (j + 0.5, i + 0.5).
@@ -264,13 +264,13 @@ def _collinear_neighbours(sites: np.ndarray) -> np.ndarray | None:
 
 def _delaunay_neighbours(sites: np.ndarray) -> np.ndarray:
     """Delaunay neighbours as a padded ``(N, K)`` table."""
-    from scipy.spatial import Delaunay, QhullError, cKDTree  # on first use, not at import
+    from scipy.spatial import QhullError, cKDTree  # on first use, not at import
+
+    from ._voronoi import triangulate
 
     n = len(sites)
     try:
-        # QJ joggles the input: collinear and cocircular sets still triangulate.
-        tri = Delaunay(sites, qhull_options="QJ")
-        indptr, indices = tri.vertex_neighbor_vertices
+        indptr, indices = triangulate(sites).vertex_neighbor_vertices
     except (QhullError, ValueError):
         # Not expected for distinct, non-collinear sites; a generous k-nearest set keeps the
         # diagram a tiling (extra candidates never cut a true cell) if it ever happens.
