@@ -8,8 +8,8 @@ Each row is a whole process, as a user runs it: reading the PNG, the work, writi
 Its time is the median wall time of ``--runs`` runs (3), its peak memory the largest max RSS
 of those runs (``os.wait4``: that process's own, children it waited for included; this
 process imports neither numpy nor PIL, so that it does not inflate them, see
-:func:`write_input`).  The
-rows per size:
+:func:`write_input`).  The cases of a size run in rounds, one run of each a round, so that
+a slow spell of a shared machine hits them alike.  The rows per size:
 
 * ``vitrail mosaic IN -o OUT.png`` with the default options;
 * the same with the paper's settings (``--color-rule paper --detail 0 --relocation 0``,
@@ -24,10 +24,11 @@ cache of the compiled loops is written (a fresh install compiles them once), Pyt
 bytecode cache of every module a run imports is written (a user's ``pip install`` writes it;
 this warm-up runs without ``PYTHONDONTWRITEBYTECODE``, which an editable install on a
 machine that sets it would otherwise never get past: vitrail's modules alone took about
-0.1 s a process to compile) and both tools' files are in the page cache.  Start-up rows come first: ``vitrail --help`` and
-``--version`` as processes, and the import time (``python -X importtime``: the cumulative
-time of the top-level imports the code makes, less Python's own start-up) of what a still
-image needs.  The table is printed and written to bench/out/speed.md.
+0.1 s a process to compile) and both tools' files are in the page cache.  Start-up rows
+come first: ``vitrail --help`` and ``--version`` as processes, and the import time
+(``python -X importtime``: the cumulative time of the top-level imports the code makes,
+less Python's own start-up) of what a still image needs.  The table is printed and
+written to bench/out/speed.md.
 """
 
 from __future__ import annotations
@@ -179,10 +180,19 @@ def mosaic_rows(size: str, vitrail: list[str], gmic: str | None, runs: int, fold
     }
     if gmic:
         cases["G'MIC stained_glass"] = ([gmic, "-c", GMIC_CODE, str(src), GMIC_COMMAND], "gmic")
+    argvs = {case: [*argv, str(folder / f"out-{width}x{height}-{tag}.png")]
+             for case, (argv, tag) in cases.items()}  # fmt: skip
+    # Round after round of one run of each case, so that a slow spell of a shared machine
+    # hits every case alike.
+    runs_of = {case: [] for case in cases}
+    for _ in range(runs):
+        for case, argv in argvs.items():
+            runs_of[case].append(run_process(argv))
     rows = []
-    for case, (argv, tag) in cases.items():
-        out = folder / f"out-{width}x{height}-{tag}.png"
-        rows.append({"case": case, "size": label, **measure([*argv, str(out)], runs)})
+    for case, results in runs_of.items():
+        times, peaks = zip(*results, strict=True)
+        rows.append({"case": case, "size": label, "seconds": statistics.median(times),
+                     "peak_mb": max(peaks), "times": times})  # fmt: skip
         print(f"  {label}: {case}: {rows[-1]['seconds']:.2f} s", file=sys.stderr)
     if gmic:
         base = rows[-1]["seconds"]
