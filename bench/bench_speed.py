@@ -86,9 +86,14 @@ def run_process(argv: list[str], env: dict | None = None) -> tuple[float, float]
     return seconds, usage.ru_maxrss / 1024
 
 
-def measure(argv: list[str], runs: int) -> dict:
-    times, peaks = zip(*(run_process(argv) for _ in range(runs)), strict=True)
+def summary(results: list[tuple[float, float]]) -> dict:
+    """The median seconds and the largest peak of ``run_process`` results."""
+    times, peaks = zip(*results, strict=True)
     return {"seconds": statistics.median(times), "peak_mb": max(peaks), "times": times}
+
+
+def measure(argv: list[str], runs: int) -> dict:
+    return summary([run_process(argv) for _ in range(runs)])
 
 
 def top_level_imports(argv: list[str]) -> dict[str, int]:
@@ -190,9 +195,7 @@ def mosaic_rows(size: str, vitrail: list[str], gmic: str | None, runs: int, fold
             runs_of[case].append(run_process(argv))
     rows = []
     for case, results in runs_of.items():
-        times, peaks = zip(*results, strict=True)
-        rows.append({"case": case, "size": label, "seconds": statistics.median(times),
-                     "peak_mb": max(peaks), "times": times})  # fmt: skip
+        rows.append({"case": case, "size": label, **summary(results)})
         print(f"  {label}: {case}: {rows[-1]['seconds']:.2f} s", file=sys.stderr)
     if gmic:
         base = rows[-1]["seconds"]
