@@ -98,6 +98,30 @@ def test_a_still_image_imports_neither_numba_nor_animation_gl_or_video():
     _prints_no_modules(code)
 
 
+def test_the_script_freezes_the_collector_as_its_process_ends_and_main_does_not():
+    # The script and `python -m vitrail` run console(): main, then gc.freeze (the
+    # interpreter's shutdown skips full collections); main itself, which tests and hosts
+    # call in a process that goes on, leaves the collector alone.
+    code = (
+        "import gc\n"
+        "from vitrail import cli\n"
+        "for entry in (cli.main, cli.console):\n"
+        "    try:\n"
+        "        entry(['--version'])\n"
+        "    except SystemExit as e:\n"
+        "        assert e.code == 0, e.code\n"
+        "    print(entry.__name__, gc.get_freeze_count() > 0)\n"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=60
+    )
+    assert run.returncode == 0, run.stderr
+    lines = [line for line in run.stdout.splitlines() if not line.startswith("vitrail ")]
+    assert lines == ["main False", "console True"]
+    pyproject = (Path(__file__).parents[1] / "pyproject.toml").read_text()
+    assert 'vitrail = "vitrail.cli:console"' in pyproject
+
+
 # --- -v ----------------------------------------------------------------------------------
 
 

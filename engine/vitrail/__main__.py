@@ -3,7 +3,7 @@ script on its PATH (GIMP's or Blender's Python, a venv that is not activated).""
 
 import sys
 
-from .cli import main
+from .cli import console
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console())

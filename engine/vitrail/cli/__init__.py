@@ -12,6 +12,7 @@ reaches the engine through ``vitrail``'s public names where it can.
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import signal
 import sys
@@ -33,7 +34,7 @@ from ._common import (
     say,
 )
 
-__all__ = ["build_parser", "main"]
+__all__ = ["build_parser", "main", "console"]
 
 
 def _runs(module: str, function: str):
@@ -181,3 +182,20 @@ def main(argv: list[str] | None = None) -> int:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
         undo_logging()
+
+
+def console(argv: list[str] | None = None) -> int:
+    """The ``vitrail`` script and ``python -m vitrail``: :func:`main`, in a process that
+    ends when it returns.
+
+    Everything was written and closed by then, so the objects still alive (numba's loaded
+    loops leave some 125 000) are frozen out of the cycle collector first: the interpreter's
+    shutdown then skips the full collections it would run over them: 0.05-0.08 s from the
+    return to the end of the process against 0.19-0.30 s, measured on a 2-core machine.
+    Tests and hosts that call :func:`main` in a process that goes on keep their collector
+    as it was.
+    """
+    try:
+        return main(argv)
+    finally:
+        gc.freeze()
