@@ -45,11 +45,15 @@ Which pixels a move can change, per site ``s`` moving by one pixel to ``t``:
   ``|p - u| < |p - s| + sqrt 2``; every such ``u`` lies within ``2 R + sqrt 2`` of ``s``,
   ``R`` being the farthest pixel of ``s``, so a grid of sites finds them all.
 
-Both tests keep a margin over sqrt 2; the owner after the move is then decided exactly,
-with integer squared distances and the engine's tie rule (nearer, then lower index).  The
-window scanned for a site is its cell's bounding box (kept as a superset while cells
-change) plus a margin; when a pixel that could join lies on the window's edge, the window
-grows and the site is evaluated again.
+The candidates are the pixels that change owner under at least one of the 8 moves, tested
+exactly in integers with the engine's tie rule (nearer, then lower index): ``p`` joins if
+``s`` moved as near to it as a move goes wins against ``o``, and leaves if ``u`` wins
+against ``s`` moved as far from it as a move goes.  Every candidate passes the sqrt 2
+tests above, and a pixel that no move changes adds nothing to a move's sums, so the sums
+are those of any larger set taken in the same (raster) order.  The window scanned for a
+site is its cell's bounding box (kept as a superset while cells change) plus a margin;
+when a pixel on the window's edge passes the first sqrt 2 test (with a margin over
+sqrt 2), the window grows and the site is evaluated again.
 
 numba (0.59 or newer) is optional: without it, or with ``VITRAIL_NUMBA=0``,
 :data:`AVAILABLE` is False and the optimiser runs its numpy code (GIMP's and Blender's
@@ -300,6 +304,7 @@ _DX = np.array([1, 1, 0, -1, -1, -1, 0, 1], np.int64)
 _DY = np.array([0, 1, 1, 1, 0, -1, -1, -1], np.int64)
 # sqrt 2 and a little: a one-pixel move changes a distance by at most sqrt 2.
 _REACH = 1.41422
+_NO_SITE = np.iinfo(np.int64).max
 # Window margin around a cell's bounding box, and its growth when too small.
 _MARGIN = 4
 
@@ -427,7 +432,9 @@ def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, ne
         return 0, -1, 0, 0
     # Nearest first, by insertion (a few dozen sites; the order of equal distances does
     # not matter: ties between sites are decided by index below).
-    near_d2 = np.empty(n_near, np.int64)
+    # Rows: squared distance to s, x, y, and (per window row) squared y distance.
+    nb = np.empty((4, n_near), np.int64)
+    near_d2, near_x, near_y, near_dy2 = nb[0], nb[1], nb[2], nb[3]
     for m in range(n_near):
         u = near[m]
         d2 = (xy[u, 0] - sx) ** 2 + (xy[u, 1] - sy) ** 2
@@ -438,6 +445,9 @@ def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, ne
             k -= 1
         near_d2[k] = d2
         near[k] = u
+    for m in range(n_near):
+        near_x[m] = xy[near[m], 0]
+        near_y[m] = xy[near[m], 1]
     margin = _MARGIN
     regrown = 0
     while True:
@@ -461,9 +471,14 @@ def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, ne
         if reads.shape[0] > 0:
             n_read = _note(reads, 0, s)
         last = s
+        last_own = -1
+        own_x = 0
+        own_y = 0
         edge = False
         for y in range(y0, y1):
             row = y * width
+            for m in range(n_near):
+                near_dy2[m] = (near_y[m] - y) * (near_y[m] - y)
             on_y_edge = (y == y0 and y0 > 0) or (y == y1 - 1 and y1 < height)
             skip_a = x1
             skip_b = x1
@@ -482,31 +497,54 @@ def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, ne
                 if reads.shape[0] > 0 and own != last and n_read >= 0:
                     n_read = _note(reads, n_read, own)
                     last = own
-                ds2 = (x - sx) * (x - sx) + (y - sy) * (y - sy)
+                ax = abs(x - sx)
+                ay = abs(y - sy)
+                ds2 = ax * ax + ay * ay
                 if own == s:
-                    bo = -1
-                    bd = 0
+                    # The nearest other site, the lower index on equal distances: the
+                    # least d2 * 2^31 + index (as vitrail._voronoi.tie_key), branch-free.
                     bound = 2.0 * math.sqrt(ds2) + _REACH + 0.01
+                    within = int(math.floor(bound * bound))
+                    best = _NO_SITE
                     for m in range(n_near):
-                        if near_d2[m] > bound * bound:
+                        if near_d2[m] > within:
                             break  # no farther site can take p
-                        u = near[m]
-                        ux = xy[u, 0] - x
-                        uy = xy[u, 1] - y
-                        d2 = ux * ux + uy * uy
-                        if bo < 0 or d2 < bd or (d2 == bd and u < bo):
-                            bo = u
-                            bd = d2
-                    if bo < 0 or not math.sqrt(bd) < math.sqrt(ds2) + _REACH:
+                        ux = near_x[m] - x
+                        key = ((ux * ux + near_dy2[m]) << 31) | near[m]
+                        best = min(best, key)
+                    if best == _NO_SITE:
+                        continue
+                    bo = best & 0x7FFFFFFF
+                    bd = best >> 31
+                    # p leaves s under some move iff bo wins against s moved as far
+                    # from p as a move goes, (|bx| + 1, |by| + 1) away.
+                    far = (ax + 1) * (ax + 1) + (ay + 1) * (ay + 1)
+                    if far < bd or (far == bd and s < bo):
                         continue
                     c_inner[n_cand] = True
                     c_other[n_cand] = bo
                     c_d2o[n_cand] = bd
                 else:
-                    ox = xy[own, 0] - x
-                    oy = xy[own, 1] - y
+                    if own != last_own:
+                        last_own = own
+                        own_x = xy[own, 0]
+                        own_y = xy[own, 1]
+                    ox = own_x - x
+                    oy = own_y - y
                     do2 = ox * ox + oy * oy
-                    if not math.sqrt(ds2) < math.sqrt(do2) + _REACH:
+                    # A pixel on the window's edge within reach grows the window (the
+                    # reach bounds every move) ...
+                    if (on_y_edge or (x == x0 and x0 > 0) or (x == x1 - 1 and x1 < width)) and (
+                        math.sqrt(ds2) < math.sqrt(do2) + _REACH
+                    ):
+                        edge = True
+                    # ... and p is a candidate iff it joins s under some move: s moved
+                    # as near to p as a move goes, (max(|bx| - 1, 0), max(|by| - 1, 0))
+                    # away, wins against own.
+                    nx = max(ax - 1, 0)
+                    ny = max(ay - 1, 0)
+                    near2 = nx * nx + ny * ny
+                    if not (near2 < do2 or (near2 == do2 and s < own)):
                         continue
                     c_inner[n_cand] = False
                     c_other[n_cand] = own
@@ -515,8 +553,6 @@ def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, ne
                 c_x[n_cand] = x
                 c_y[n_cand] = y
                 n_cand += 1
-                if on_y_edge or (x == x0 and x0 > 0) or (x == x1 - 1 and x1 < width):
-                    edge = True
         if not edge:
             win[0], win[1], win[2], win[3] = y0, y1, x0, x1
             return n_cand, n_near, n_read, regrown
