@@ -223,6 +223,26 @@ def test_local_step_is_the_same_on_any_number_of_threads(rule, engine_path):
     np.testing.assert_array_equal(results[0][0], expected)
 
 
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not installed")
+def test_local_step_gives_the_same_sites_when_its_stamps_come_round_again(monkeypatch, engine_path):
+    if engine_path == "numpy":
+        pytest.skip("the stamps are the compiled walk's")
+    # The walk marks what each group changed with the group's stamp (16-bit maps); a stamp
+    # used again can only make an evaluation look stale and run again, never keep a
+    # stale one: with 3 stamps in turn, the sites are those of the canonical order.
+    img = np.random.default_rng(4).random((120, 140, 3)).astype(np.float32)
+    xy = hex_lattice_sites(img.shape[:2], interval=4, jitter=0.5, seed=2)
+    _, record = opt._local_compiled(fresh_state(img, xy.copy(), "mean"), 3, 0.0, 5,
+                                    Reporter(None))  # fmt: skip
+    monkeypatch.setattr(_kernels, "STAMPS", 3)
+    state, few = opt._local_compiled(fresh_state(img, xy.copy(), "mean"), 3, 0.0, 5,
+                                     Reporter(None))  # fmt: skip
+    assert few["moves"] == record["moves"] > 0
+    assert few["predicted_energy"] == record["predicted_energy"]
+    assert few["retried_stale"] > record["retried_stale"]  # the stamps did come round
+    np.testing.assert_array_equal(state.xy, _one_by_one(fresh_state(img, xy.copy(), "mean"), 3, 5))
+
+
 def _one_by_one(state, sweeps, seed):
     """The local step's canonical order run by :func:`_kernels.local_sweep` itself."""
     h, w = state.labels.shape

@@ -1112,10 +1112,16 @@ _BLOCK_SHIFT = 3
 _BLOCK = 1 << _BLOCK_SHIFT
 
 
+#: The stamps :func:`walk_group` marks with run from 1 to this, then again from 1.
+STAMPS = 32767
+
+
 def dirty_maps(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
-    """Zeroed ``dirty`` (per pixel) and ``dirty_blocks`` arrays for :func:`walk_group`."""
+    """Zeroed ``dirty`` (per pixel) and ``dirty_blocks`` arrays for :func:`walk_group`:
+    16-bit, for stamps up to :data:`STAMPS` (a quarter of the memory of 64-bit stamps,
+    fewer cache lines written per move)."""
     blocks = ((height + _BLOCK - 1) >> _BLOCK_SHIFT) * ((width + _BLOCK - 1) >> _BLOCK_SHIFT)
-    return np.zeros(height * width, np.int64), np.zeros(blocks, np.int64)
+    return np.zeros(height * width, np.int16), np.zeros(blocks, np.int16)
 
 
 @_jit

@@ -841,7 +841,9 @@ def _local_compiled(
         floor = move_floor(start, n, steadiness)
         touched = np.zeros(n, bool)
         for sites in grouping.batches(active, rng):
-            stamp += 1
+            # A stamp used again marks as changed what an earlier group changed: a
+            # needless re-evaluation at worst, never a missed one.
+            stamp = stamp % _kernels.STAMPS + 1
             results = results.room(len(sites))
             out = results.first(len(sites))
 
