@@ -272,12 +272,16 @@ class Grouping:
         if found is not None and len(found[2]) == 0:  # every pair in the table
             ptr, nbrs = _kernels.square_of_table(found[0], found[1])
             self.square = sparse.csr_matrix((np.ones(len(nbrs), bool), nbrs, ptr), (n, n))
-            return
-        codes = _touching(labels, n, found)
-        u, v = codes // n, codes % n
-        ones = np.ones(2 * len(codes), np.int8)
-        a = sparse.csr_matrix((ones, (np.r_[u, v], np.r_[v, u])), shape=(n, n))
-        self.square = ((a @ a + a) > 0).tocsr()
+        else:
+            codes = _touching(labels, n, found)
+            u, v = codes // n, codes % n
+            ones = np.ones(2 * len(codes), np.int8)
+            a = sparse.csr_matrix((ones, (np.r_[u, v], np.r_[v, u])), shape=(n, n))
+            self.square = ((a @ a + a) > 0).tocsr()
+        # The compiled colouring walks the whole graph, uncoloured (inactive) sites
+        # counting as no colour: the colours of the graph of the active sites alone.
+        self._ptr = self.square.indptr.astype(np.int64)
+        self._nbrs = self.square.indices.astype(np.int64)
 
     def batches(self, active: np.ndarray, rng: np.random.Generator) -> list[np.ndarray]:
         """The active sites in groups: a greedy colouring of the squared graph, visiting
@@ -286,14 +290,16 @@ class Grouping:
         idx = np.nonzero(active)[0]
         if len(idx) == 0:
             return []
-        a2 = self.square[idx][:, idx].tocsr()
         m = len(idx)
         order = rng.permutation(m)
-        color = np.full(m, -1, np.int64)
-        ptr, nbrs = a2.indptr.astype(np.int64), a2.indices.astype(np.int64)
         if _kernels.AVAILABLE:
-            _kernels.greedy_colouring(order, ptr, nbrs, color)
+            every = np.full(len(self._ptr) - 1, -1, np.int64)
+            _kernels.greedy_colouring(idx[order], self._ptr, self._nbrs, every)
+            color = every[idx]
         else:
+            a2 = self.square[idx][:, idx].tocsr()
+            color = np.full(m, -1, np.int64)
+            ptr, nbrs = a2.indptr.astype(np.int64), a2.indices.astype(np.int64)
             for v in order.tolist():
                 used = color[nbrs[ptr[v] : ptr[v + 1]]]
                 used = used[used >= 0]
