@@ -57,8 +57,11 @@ def interval_for_cells(
     h, w = shape
     if factor is None:
         area = float(h * w)
-    else:
-        area = float((1.0 / factor.astype(np.float64) ** 2).sum())
+    else:  # sum of 1 / factor^2, in place in one float64 copy (the same numbers)
+        a = factor.astype(np.float64)
+        np.square(a, out=a)
+        np.divide(1.0, a, out=a)
+        area = float(a.sum())
     return math.sqrt(area / (_HEX_AREA * cells))
 
 
