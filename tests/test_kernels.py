@@ -154,6 +154,29 @@ def test_one_compiled_sweep_is_exact():
     assert energy == pytest.approx(state.energy, rel=1e-9)
 
 
+@needs_numba
+def test_a_sweep_shrinks_grown_boxes_and_moves_the_same():
+    # Boxes only hold cells; an evaluation shrinks its site's to the cell's.  From boxes
+    # grown by 7 pixels, a sweep moves the sites exactly as from the cells' own boxes,
+    # and ends with the same boxes (each evaluated site's box is its cell's, then grows
+    # with what later moves give the cell).
+    _, exact = _sweep_inputs("mean")
+    _, grown = _sweep_inputs("mean")
+    box = grown[5]
+    h, w = grown[1].shape[0] // grown[2], grown[2]
+    box[:, 0] = np.maximum(box[:, 0] - 7, 0)
+    box[:, 2] = np.maximum(box[:, 2] - 7, 0)
+    box[:, 1] = np.minimum(box[:, 1] + 7, h)
+    box[:, 3] = np.minimum(box[:, 3] + 7, w)
+    assert not np.array_equal(box, exact[5])
+    out_exact = _kernels.local_sweep(*exact)
+    out_grown = _kernels.local_sweep(*grown)
+    assert out_exact[1] > 0 and out_grown == out_exact
+    for a, b in zip(exact, grown, strict=True):
+        if isinstance(a, np.ndarray):
+            np.testing.assert_array_equal(a, b)
+
+
 def test_switching_numba_off_runs_the_numpy_code(tmp_path):
     code = (
         "import numpy as np, vitrail\n"

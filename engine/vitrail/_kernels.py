@@ -36,7 +36,11 @@ threads (:func:`in_parallel`), recording what each evaluation read; ``walk_group
 applies them in order, evaluating a site again where an earlier move changed what it
 read, so the result is ``local_sweep``'s whatever the number of threads.  No pixel of
 ``s`` within (D - sqrt 2) / 2 of it (D: the distance to its nearest other site) can leave
-under any move, so that disk is not scanned.
+under any move, so that disk is not scanned.  At 12 megapixels an evaluation touches a
+few hundred cache lines spread over the image-sized arrays, and spent about half its time
+waiting for them: ``evaluate_sites`` and ``walk_group`` prefetch the next site's lines
+(:func:`_prefetch`, ``llvm.prefetch``) while working on one, and ``_scan`` each
+candidate's sums as it finds it.
 
 Which pixels a move can change, per site ``s`` moving by one pixel to ``t``:
 
@@ -123,6 +127,7 @@ def _load() -> None:
             log.warning("vitrail: numba does not load (%s); the numpy code runs instead", e)
         else:
             _prange = numba.prange
+            globals()["_prefetch_hint"] = _prefetch_intrinsic()
             for name, (fn, parallel) in _KERNELS.items():
                 if parallel:
                     compiled = numba.njit(parallel=True, cache=True, nogil=True)(fn)
@@ -130,6 +135,38 @@ def _load() -> None:
                 else:
                     globals()[name] = numba.njit(cache=True, nogil=True)(fn)
         _loaded = True
+
+
+def _prefetch_hint(a, i):
+    """Nothing, in the Python source; :func:`_load` puts ``llvm.prefetch`` here."""
+
+
+def _prefetch_intrinsic():
+    """``llvm.prefetch`` (read, keep in every cache level) of the address of ``a[i]``, for a
+    1-d array ``a``: compiled code's :func:`_prefetch_hint`."""
+    from llvmlite import ir
+    from numba import types
+    from numba.core import cgutils
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def prefetch(typingctx, a, i):
+        def codegen(context, builder, signature, args):
+            aryty = signature.args[0]
+            ary = context.make_array(aryty)(context, builder, args[0])
+            ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [args[1]],
+                                           wraparound=False)  # fmt: skip
+            i32 = ir.IntType(32)
+            byte_ptr = ir.IntType(8).as_pointer()
+            fnty = ir.FunctionType(ir.VoidType(), [byte_ptr, i32, i32, i32])
+            fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+            at = builder.bitcast(ptr, byte_ptr)
+            builder.call(fn, [at, ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+            return context.get_dummy_value()
+
+        return types.void(a, i), codegen
+
+    return prefetch
 
 
 def _one_at_a_time(numba, compiled, fn):
@@ -327,6 +364,14 @@ class Grid:
 
 
 @_jit
+def _prefetch(a, i):
+    """Ask for the cache line of ``a[i]`` (1-d) ahead of its use: a hint, no result
+    changes.  The local step reads and writes a few hundred scattered lines per site, in
+    arrays of the image's size, and waited for most of them one after the other."""
+    _prefetch_hint(a, i)
+
+
+@_jit
 def _grid_fill(head, nxt, xy, size, gw):
     for i in range(xy.shape[0] - 1, -1, -1):
         b = (xy[i, 1] // size) * gw + xy[i, 0] // size
@@ -401,7 +446,7 @@ def _energy_of(w, s0, s1, s2, q, c0, c1, c2, channels, paper):
 
 @_jit
 def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, near, reads,
-          win):  # fmt: skip
+          win, refs):  # fmt: skip
     """Candidate pixels of site ``s`` (see the module docstring), into ``cands``.
 
     ``cands`` is (pixel, inside s, other cell, its squared distance, x, y) and ``near``
@@ -411,14 +456,22 @@ def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, ne
     reads too, and ``win`` the window (y0, y1, x0, x1).  Returns (candidates, sites near,
     labels, window regrowths); a negative count means its array was too small
     (candidates: minus the pixels needed; the others: -1), and nothing else is valid.
+
+    ``box[s]`` becomes the cell's bounding box (moves only grow boxes; no result depends
+    on one, only the pixels scanned), and the reference sums ``refs`` (w, w R, w |R|^2)
+    of each candidate are prefetched as it is found, for :func:`_best_move`.
     """
     c_pix, c_inner, c_other, c_d2o, c_x, c_y = cands
+    r_wt, r_wc, r_q = refs
     sx = xy[s, 0]
     sy = xy[s, 1]
     # The farthest pixel of s (within its box, which holds the cell), then every site
     # that may take a pixel of s, nearest first: a pixel p of s can only go to u if
     # |s - u| < 2 |p - s| + sqrt 2.
+    # The box shrinks to the cell's own on the way: a box grown over several sweeps made
+    # windows a quarter larger than the cells need.
     r2 = 0
+    y_lo, y_hi, x_lo, x_hi = height, 0, width, 0
     for y in range(box[s, 0], box[s, 1]):
         row = y * width
         for x in range(box[s, 2], box[s, 3]):
@@ -426,6 +479,11 @@ def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, ne
                 d2 = (x - sx) * (x - sx) + (y - sy) * (y - sy)
                 if d2 > r2:
                     r2 = d2
+                y_lo = min(y_lo, y)
+                y_hi = y + 1
+                x_lo = min(x_lo, x)
+                x_hi = max(x_hi, x + 1)
+    box[s, 0], box[s, 1], box[s, 2], box[s, 3] = y_lo, y_hi, x_lo, x_hi
     reach = 2.0 * math.sqrt(r2) + _REACH + 0.01
     n_near = _grid_query(head, nxt, gsize, gw, gh, xy, sx, sy, reach + 1.5, s, near)
     if n_near < 0:
@@ -468,6 +526,7 @@ def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, ne
         # Candidate pixels: those that can change owner under some move.
         n_cand = 0
         n_read = 0
+        fetched = -1
         if reads.shape[0] > 0:
             n_read = _note(reads, 0, s)
         last = s
@@ -553,6 +612,12 @@ def _scan(s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, ne
                 c_x[n_cand] = x
                 c_y[n_cand] = y
                 n_cand += 1
+                if (p >> 3) != fetched:  # the sums the moves will read, asked for now
+                    fetched = p >> 3
+                    _prefetch(r_wt, p)
+                    _prefetch(r_q, p)
+                    for ch in range(r_wc.shape[0]):
+                        _prefetch(r_wc[ch], p)
         if not edge:
             win[0], win[1], win[2], win[3] = y0, y1, x0, x1
             return n_cand, n_near, n_read, regrown
@@ -943,7 +1008,7 @@ def _evaluate(s, cands, work, near, reads, win, labels, width, height, xy, occ, 
     while True:
         n_cand, n_near, n_read, regrown = _scan(
             s, labels, width, height, xy, box, head, nxt, gsize, gw, gh, cands, near, reads,
-            win,
+            win, refs,
         )  # fmt: skip
         if n_cand < 0:
             cands, work = _work(-2 * n_cand)
@@ -1012,13 +1077,63 @@ _KEEP_PARTNERS = 16
 
 
 @_jit
+def _prefetch_window(s, box, xy, labels, occ, width, height):
+    """Prefetch the labels of site ``s``'s first window (its box and margin) and the
+    occupancy around it, which :func:`_evaluate` reads."""
+    y0 = max(box[s, 0] - _MARGIN, 0)
+    y1 = min(box[s, 1] + _MARGIN, height)
+    x0 = max(box[s, 2] - _MARGIN, 0)
+    x1 = min(box[s, 3] + _MARGIN, width)
+    for y in range(y0, y1):
+        row = y * width
+        for x in range(row + x0, row + x1, 16):
+            _prefetch(labels, x)
+        _prefetch(labels, row + x1 - 1)
+    for y in range(max(xy[s, 1] - 1, 0), min(xy[s, 1] + 2, height)):
+        _prefetch(occ, y * width + xy[s, 0])
+
+
+@_jit
+def _prefetch_record(i, chg_pix, chg_other, pos_out, sums_out, win_out, keep_partner,
+                     keep_part):  # fmt: skip
+    """Prefetch the first lines of site ``i``'s record (:func:`evaluate_sites` writes it,
+    :func:`walk_group` reads it)."""
+    for c in range(0, 64, 8):
+        _prefetch(chg_pix[i], c)
+        _prefetch(chg_other[i], c)
+    for c in range(0, 48, 8):
+        _prefetch(pos_out[i], c)
+    _prefetch(sums_out[i], 0)
+    _prefetch(win_out[i], 0)
+    _prefetch(keep_partner[i], 0)
+    for c in range(0, 40, 8):
+        _prefetch(keep_part[i].reshape(-1), c)
+
+
+@_jit
+def _prefetch_move(s, n, pix, xy, labels, occ, dirty, width):
+    """Prefetch what applying the move of ``s`` that changes ``pix[:n]`` writes: their
+    labels and dirty marks, and the occupancy at ``s``."""
+    _prefetch(occ, xy[s, 1] * width + xy[s, 0])
+    line = -1
+    for c in range(n):
+        p = pix[c]
+        if (p >> 4) != line:
+            line = p >> 4
+            _prefetch(labels, p)
+            _prefetch(dirty, p)
+
+
+@_jit
 def evaluate_sites(sites, visit, start, stop, labels, width, xy, occ, box, head, nxt, gsize, gw, gh,
                    color, wt, wc, q, W, S, Q, colors, cell_e, paper, tie, best, gain, n_chg,
                    chg_pix, chg_other, n_pos, pos_out, n_sums, sums_out, win_out,
                    n_keep, keep_acc, keep_partner, keep_part, regrown):  # fmt: skip
     """Evaluate ``sites[visit[start:stop]]`` against the current state, changing nothing in
-    it (``visit``: a permutation, say by position, so that neighbouring windows follow
-    each other in memory).
+    it but the boxes of the sites evaluated, each shrunk to its cell's (see :func:`_scan`)
+    (``visit``: a permutation, say by position, so that neighbouring windows follow each
+    other in memory).  The next site's window and record are prefetched while one is
+    evaluated.
 
     Per site i: its move ``best[i]`` (-1: none) and change ``gain[i]``, that move's
     changed pixels (``n_chg[i]`` of ``chg_pix[i], chg_other[i]``; -1: too many), and what
@@ -1027,8 +1142,8 @@ def evaluate_sites(sites, visit, start, stop, labels, width, xy, occ, box, head,
     ``sums_out``: its own and those a move trades pixels with) and the pixels of its
     window (``win_out``); -1: too many to keep.  And the sums that move trades, for the
     moving cell (``keep_acc[i]``) and its ``n_keep[i]`` partners (``keep_partner[i]``,
-    ``keep_part[i]``; -1: not kept), so that applying it reads no pixel again.  Pure in
-    its inputs, so ranges may run on several threads at once.
+    ``keep_part[i]``; -1: not kept), so that applying it reads no pixel again.  A site's
+    evaluation reads no other site's box, so ranges may run on several threads at once.
     """
     height = labels.shape[0] // width
     cands, work = _work(4096)
@@ -1039,6 +1154,11 @@ def evaluate_sites(sites, visit, start, stop, labels, width, xy, occ, box, head,
     for t in range(start, stop):
         i = visit[t]
         s = sites[i]
+        if t + 1 < stop:  # the next site's window and record, asked for now
+            k = visit[t + 1]
+            _prefetch_window(sites[k], box, xy, labels, occ, width, height)
+            _prefetch_record(k, chg_pix, chg_other, pos_out, sums_out, win_out, keep_partner,
+                             keep_part)  # fmt: skip
         j, d, n, nc, nn, nr, g, cands, work, near = _evaluate(
             s, cands, work, near, reads, win, labels, width, height, xy, occ, box, head, nxt,
             gsize, gw, gh, color, refs, W, S, Q, colors, cell_e, paper, tie,
@@ -1163,6 +1283,14 @@ def walk_group(sites, best, gain, n_chg, chg_pix, chg_other, n_pos, pos_out, n_s
     regrown = 0
     for i in range(sites.shape[0]):
         s = sites[i]
+        # Asked for ahead: the records of the site after next, and the pixels, the
+        # occupancy and the dirty marks the next site's move writes.
+        if i + 2 < sites.shape[0]:
+            _prefetch_record(i + 2, chg_pix, chg_other, pos_out, sums_out, win_out,
+                             keep_partner, keep_part)  # fmt: skip
+        if i + 1 < sites.shape[0] and best[i + 1] >= 0:
+            _prefetch_move(sites[i + 1], max(n_chg[i + 1], 0), chg_pix[i + 1], xy, labels, occ,
+                           dirty, width)  # fmt: skip
         fresh = (n_chg[i] < 0 and best[i] >= 0) or n_pos[i] < 0 or n_sums[i] < 0
         for c in range(max(n_sums[i], 0)):
             if fresh:
