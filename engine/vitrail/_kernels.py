@@ -1078,12 +1078,13 @@ _KEEP_PARTNERS = 16
 
 @_jit
 def _prefetch_window(s, box, xy, labels, occ, width, height):
-    """Prefetch the labels of site ``s``'s first window (its box and margin) and the
-    occupancy around it, which :func:`_evaluate` reads."""
-    y0 = max(box[s, 0] - _MARGIN, 0)
-    y1 = min(box[s, 1] + _MARGIN, height)
-    x0 = max(box[s, 2] - _MARGIN, 0)
-    x1 = min(box[s, 3] + _MARGIN, width)
+    """Prefetch the labels of site ``s``'s window (its box and margin) and of one margin
+    more, where about one window in four grows, and the occupancy around the site, which
+    :func:`_evaluate` reads."""
+    y0 = max(box[s, 0] - 2 * _MARGIN, 0)
+    y1 = min(box[s, 1] + 2 * _MARGIN, height)
+    x0 = max(box[s, 2] - 2 * _MARGIN, 0)
+    x1 = min(box[s, 3] + 2 * _MARGIN, width)
     for y in range(y0, y1):
         row = y * width
         for x in range(row + x0, row + x1, 16):
@@ -1122,6 +1123,20 @@ def _prefetch_move(s, n, pix, xy, labels, occ, dirty, width):
             line = p >> 4
             _prefetch(labels, p)
             _prefetch(dirty, p)
+
+
+@_jit
+def _prefetch_cells(s, n, partners, W, S, Q, colors, cell_e, box):
+    """Prefetch the sums, colours, energies and boxes of ``s`` and ``partners[:n]``, the
+    cells a move of ``s`` changes."""
+    for k in range(-1, n):
+        o = s if k < 0 else partners[k]
+        _prefetch(W, o)
+        _prefetch(Q, o)
+        _prefetch(cell_e, o)
+        _prefetch(S[o], 0)
+        _prefetch(colors[o], 0)
+        _prefetch(box[o], 0)
 
 
 @_jit
@@ -1291,6 +1306,8 @@ def walk_group(sites, best, gain, n_chg, chg_pix, chg_other, n_pos, pos_out, n_s
         if i + 1 < sites.shape[0] and best[i + 1] >= 0:
             _prefetch_move(sites[i + 1], max(n_chg[i + 1], 0), chg_pix[i + 1], xy, labels, occ,
                            dirty, width)  # fmt: skip
+            _prefetch_cells(sites[i + 1], max(n_keep[i + 1], 0), keep_partner[i + 1], W, S, Q,
+                            colors, cell_e, box)  # fmt: skip
         fresh = (n_chg[i] < 0 and best[i] >= 0) or n_pos[i] < 0 or n_sums[i] < 0
         for c in range(max(n_sums[i], 0)):
             if fresh:
