@@ -1298,8 +1298,8 @@ def walk_group(sites, best, gain, n_chg, chg_pix, chg_other, n_pos, pos_out, n_s
     regrown = 0
     for i in range(sites.shape[0]):
         s = sites[i]
-        # Asked for ahead: the records of the site after next, and the pixels, the
-        # occupancy and the dirty marks the next site's move writes.
+        # Asked for ahead: the record of the site after next, and what the next site's
+        # move writes (its pixels' labels and dirty marks, the occupancy, its cells).
         if i + 2 < sites.shape[0]:
             _prefetch_record(i + 2, chg_pix, chg_other, pos_out, sums_out, win_out,
                              keep_partner, keep_part)  # fmt: skip
