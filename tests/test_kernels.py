@@ -177,6 +177,31 @@ def test_a_sweep_shrinks_grown_boxes_and_moves_the_same():
             np.testing.assert_array_equal(a, b)
 
 
+@needs_numba
+def test_a_site_that_moved_far_from_a_cell_leaves_its_evaluation_standing():
+    # Three cells side by side: s (site 0) on x < 10, site 2 on 10 <= x < 20, u (site 1)
+    # beyond.  s's window (its box and 4 pixels more) holds labels 0 and 2 only.
+    width, height = 40, 11
+    cols = np.arange(width)
+    labels = np.tile(np.where(cols < 10, 0, np.where(cols < 20, 2, 1)), height).astype(np.int32)
+    xy = np.array([[5, 5], [30, 5], [15, 5]], np.int64)
+    before = xy.copy()
+    win = np.array([0, height, 0, 14], np.int64)
+
+    def reaches(u_before, u_now, window=win):
+        before[1], xy[1] = u_before, u_now
+        return _kernels._move_reaches(0, 1, window, labels, width, xy, before)
+
+    # Far from every pixel of s, before and after: the evaluation stands.
+    assert not reaches((31, 5), (30, 5))
+    # As near to a pixel of s, (9, 5), as s moved away from it (5 px and 1, 26): it may
+    # take that pixel under some move, before the move or after it.
+    assert reaches((31, 5), (14, 5))
+    assert reaches((14, 5), (30, 5))
+    # Owning a pixel of the window: the window's joining tests read its position.
+    assert reaches((31, 5), (30, 5), np.array([0, height, 0, 22], np.int64))
+
+
 def test_switching_numba_off_runs_the_numpy_code(tmp_path):
     code = (
         "import numpy as np, vitrail\n"

@@ -212,8 +212,10 @@ def test_local_step_is_the_same_on_any_number_of_threads(rule, engine_path):
             results.append((state.xy.copy(), state.labels.copy(), record))
     finally:
         _kernels.set_threads(None)
-    # The groups are big enough for several threads to share them.
+    # The groups are big enough for several threads to share them; some evaluations stood
+    # although a site they read had moved (too far away to change them).
     assert len(xy) > 1000 and results[0][2]["moves"] > 0
+    assert results[0][2]["kept_moved"] > 0
     for xy_t, labels_t, record_t in results[1:]:
         np.testing.assert_array_equal(xy_t, results[0][0])
         np.testing.assert_array_equal(labels_t, results[0][1])

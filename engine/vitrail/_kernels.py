@@ -1278,17 +1278,51 @@ def _window_dirty(win, dirty, dirty_blocks, width, stamp):
 
 
 @_jit
+def _move_reaches(s, u, win, labels, width, xy, before):
+    """Whether the move of site ``u`` (from ``before[u]`` to ``xy[u]``), made after site
+    ``s`` was evaluated, can change that evaluation, the window ``win`` being unchanged
+    (:func:`_window_dirty` says): if ``u`` owns a pixel of the window (whose joining
+    tests read its position), or if it could, before or after, be as near to a pixel
+    ``p`` of ``s`` as ``s`` moved as far from ``p`` as a move goes.  Otherwise ``u`` is
+    nearer than that to no pixel of ``s``: it neither is nor becomes any pixel's nearest
+    other site that some move of ``s`` could lose it to (:func:`_scan`'s test), and the
+    disk that test skips, nearer ``s`` than any other site, is among those pixels."""
+    sx = xy[s, 0]
+    sy = xy[s, 1]
+    ax_, ay_ = before[u, 0], before[u, 1]
+    bx_, by_ = xy[u, 0], xy[u, 1]
+    for y in range(win[0], win[1]):
+        row = y * width
+        dy = abs(y - sy) + 1
+        for x in range(win[2], win[3]):
+            own = labels[row + x]
+            if own == u:
+                return True
+            if own != s:
+                continue
+            dx = abs(x - sx) + 1
+            far = dx * dx + dy * dy
+            if (x - ax_) * (x - ax_) + (y - ay_) * (y - ay_) <= far:
+                return True
+            if (x - bx_) * (x - bx_) + (y - by_) * (y - by_) <= far:
+                return True
+    return False
+
+
+@_jit
 def walk_group(sites, best, gain, n_chg, chg_pix, chg_other, n_pos, pos_out, n_sums,
                sums_out, win_out, n_keep, keep_acc, keep_partner, keep_part, stamp, changed,
-               moved, dirty, dirty_blocks, labels, width,
+               moved, before, dirty, dirty_blocks, labels, width,
                xy, occ, box, head, nxt, gsize, gw, gh, color, wt, wc, q, W, S, Q, colors,
                cell_e, paper, energy, tie, touched, floor):  # fmt: skip
     """Apply the moves of a group evaluated by :func:`evaluate_sites`, in order, exactly
     as :func:`local_sweep` would: a site is evaluated again first where an earlier move
-    of the group changed what its evaluation read, a site's position (``moved[u] ==
-    stamp``), a cell's sums (``changed``) or a pixel's label in its window (``dirty``,
-    flat H*W, and ``dirty_blocks``, the same per block of pixels, see
-    :func:`_window_dirty`).  Returns (energy, moves, re-evaluations, regrowths of those).
+    of the group changed what its evaluation read, a cell's sums (``changed``), a pixel's
+    label in its window (``dirty``, flat H*W, and ``dirty_blocks``, the same per block of
+    pixels, see :func:`_window_dirty`) or the position of a site it read (``moved[u] ==
+    stamp``, ``before[u]`` where it was) in a way that can matter (:func:`_move_reaches`).
+    Returns (energy, moves, re-evaluations, regrowths of those, evaluations kept although
+    a site they read moved).
     """
     height = labels.shape[0] // width
     cands, work, near, no_reads, win = _scratch()
@@ -1296,6 +1330,7 @@ def walk_group(sites, best, gain, n_chg, chg_pix, chg_other, n_pos, pos_out, n_s
     moves = 0
     again = 0
     regrown = 0
+    spared = 0
     for i in range(sites.shape[0]):
         s = sites[i]
         # Asked for ahead: the record of the site after next, and what the next site's
@@ -1313,12 +1348,18 @@ def walk_group(sites, best, gain, n_chg, chg_pix, chg_other, n_pos, pos_out, n_s
             if fresh:
                 break
             fresh = changed[sums_out[i, c]] == stamp
+        passed = False  # a site it read moved, too far away to matter
         for c in range(max(n_pos[i], 0)):
             if fresh:
                 break
-            fresh = moved[pos_out[i, c]] == stamp
+            u = pos_out[i, c]
+            if moved[u] == stamp:
+                fresh = _move_reaches(s, u, win_out[i], labels, width, xy, before)
+                passed = not fresh
         if not fresh:
             fresh = _window_dirty(win_out[i], dirty, dirty_blocks, width, stamp)
+        if passed and not fresh:
+            spared += 1
         if fresh:
             again += 1
             j, d, n, _, _, _, g, cands, work, near = _evaluate(
@@ -1332,6 +1373,8 @@ def walk_group(sites, best, gain, n_chg, chg_pix, chg_other, n_pos, pos_out, n_s
             pix, other = chg_pix[i], chg_other[i]
         if j < 0 or not d < -max(1e-12 * max(energy, 1e-12), floor):
             continue
+        before[s, 0] = xy[s, 0]
+        before[s, 1] = xy[s, 1]
         if not fresh and n_keep[i] >= 0:  # the sums as evaluated: no pixel read again
             n_part = n_keep[i]
             partner = keep_partner[i]
@@ -1357,7 +1400,7 @@ def walk_group(sites, best, gain, n_chg, chg_pix, chg_other, n_pos, pos_out, n_s
             )
         energy += d
         moves += 1
-    return energy, moves, again, regrown
+    return energy, moves, again, regrown, spared
 
 
 # --- global step (4.2): per-cell sums, the 3x3 estimate (labels: at the end) ------------

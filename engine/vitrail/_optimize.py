@@ -831,6 +831,7 @@ def _local_compiled(
     grouping = Grouping(state.labels, n)
     changed = np.zeros(n, np.int64)  # the group (stamp) that last changed a cell ...
     moved = np.zeros(n, np.int64)  # ... or moved a site, or relabelled a pixel
+    before = xy.copy()  # where a site moved by the stamp's group was
     dirty, dirty_blocks = _kernels.dirty_maps(h, w)
     stamp = 0
     paper = state.rule == "paper"
@@ -839,7 +840,7 @@ def _local_compiled(
         ref.color, ref.w, ref.wc, ref.q, st.W, st.S, st.Q, state.colors, state.cell_e,
         paper,
     )  # fmt: skip
-    moves = evaluations = again = regrown = done = 0
+    moves = evaluations = again = regrown = spared = done = 0
     results = _GroupResults(0)
     for sweep in range(sweeps):
         report("local step", sweep / max(sweeps, 1))
@@ -861,11 +862,13 @@ def _local_compiled(
                 )
 
             _kernels.in_parallel(task, len(sites))
-            energy, m, e, g = _kernels.walk_group(
-                sites, *out.arrays(), stamp, changed, moved, dirty, dirty_blocks, *shared,
+            energy, m, e, g, k = _kernels.walk_group(
+                sites, *out.arrays(), stamp, changed, moved, before, dirty, dirty_blocks,
+                *shared,
                 energy, tie, touched, floor,
             )  # fmt: skip
             moves, evaluations, again = moves + m, evaluations + len(sites), again + e
+            spared += k
             regrown += g + int(out.regrown.sum())
         done = sweep + 1
         active = touched
@@ -878,6 +881,7 @@ def _local_compiled(
         "evaluations": evaluations,
         "retried_stale": again,
         "retried_grown": regrown,
+        "kept_moved": spared,
         "predicted_energy": energy,
     }
 
