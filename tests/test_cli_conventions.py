@@ -81,7 +81,8 @@ def test_version_loads_neither_numpy_nor_numba():
 def test_a_still_image_imports_neither_numba_nor_animation_gl_or_video():
     # What a still image imports (the package, its API, the mosaic command) waits with
     # numba and scipy's submodules until the first mosaic, and never loads the animation,
-    # the GL backend or the video writer.
+    # the GL backend or the video writer; nor, until they are needed, the standard
+    # library's costlier modules (numba's version is read without importlib.metadata).
     code = (
         "import sys, vitrail\n"
         "vitrail.Params, vitrail.Pattern, vitrail.optimize, vitrail.render\n"
@@ -90,7 +91,8 @@ def test_a_still_image_imports_neither_numba_nor_animation_gl_or_video():
         "from vitrail import _kernels\n"
         "_kernels.AVAILABLE, _kernels.local_sweep.py_func\n"
         "late = ('numba', 'llvmlite', 'scipy.ndimage', 'scipy.sparse', 'scipy.spatial',\n"
-        "        'scipy.cluster', 'vitrail._optimize')\n"
+        "        'scipy.cluster', 'vitrail._optimize', 'importlib.metadata', 'tempfile',\n"
+        "        'difflib')\n"
         "never = ('vitrail._animate', 'vitrail.gl', 'moderngl', 'av', 'vitrail.cli._sequence')\n"
         "print(sorted(m for m in sys.modules if m.split('.')[0] in ('numba', 'llvmlite', 'av')\n"
         "             or m in late + never or m.startswith('vitrail.gl.')))\n"

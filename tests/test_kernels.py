@@ -253,6 +253,29 @@ def test_numba_loads_on_the_first_call_and_compiles_every_kernel():
 
 
 @needs_numba
+def test_numba_version_is_read_from_its_folder_as_its_metadata_has_it(tmp_path, monkeypatch):
+    from importlib import metadata
+
+    assert _kernels._numba_version() == metadata.version("numba")
+    # No dist-info folder beside the package (say, a source checkout on the path): the
+    # metadata decide; and without any, numba counts as absent.
+    package = tmp_path / "numba"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "numba", raising=False)  # found anew, not as loaded
+    monkeypatch.setattr(metadata, "version", lambda name: "0.58.1")
+    assert _kernels._numba_version() == "0.58.1"
+    assert not _kernels._numba_usable()
+
+    def missing(name):
+        raise metadata.PackageNotFoundError(name)
+
+    monkeypatch.setattr(metadata, "version", missing)
+    assert _kernels._numba_version() is None and not _kernels._numba_usable()
+
+
+@needs_numba
 def test_a_numba_that_fails_to_import_falls_back_to_numpy():
     # Installed (so AVAILABLE is True) but broken: the first call runs the Python source,
     # says so once, and the engine goes on with its numpy code.

@@ -71,7 +71,6 @@ the tests run both and compare.
 from __future__ import annotations
 
 import functools
-import importlib.metadata
 import importlib.util
 import logging
 import math
@@ -83,18 +82,43 @@ import numpy as np
 log = logging.getLogger("vitrail")
 
 
+def _numba_version() -> str | None:
+    """numba's installed version, or None: from the name of the ``numba-<version>.dist-info``
+    folder beside the package (where pip, uv and conda put it), else from its metadata by
+    :mod:`importlib.metadata`, whose import alone costs more than all of this (15-40 ms on
+    this project's machine, with the email parser it pulls in; a still's import skips it)."""
+    spec = importlib.util.find_spec("numba")
+    if spec is None:
+        return None
+    for folder in spec.submodule_search_locations or ():
+        parent = os.path.dirname(os.path.abspath(folder))
+        try:
+            names = sorted(os.listdir(parent))
+        except OSError:
+            continue
+        for name in names:
+            if name.startswith("numba-") and name.endswith(".dist-info"):
+                return name[len("numba-") : -len(".dist-info")]
+    from importlib import metadata
+
+    try:
+        return metadata.version("numba")
+    except metadata.PackageNotFoundError:
+        return None  # one without metadata (not as pip installs it)
+
+
 def _numba_usable() -> bool:
     """Whether the compiled loops run, decided without importing numba (about 0.2 s):
-    numba installed (its version from its metadata) and 0.59 or newer, and
-    ``VITRAIL_NUMBA`` not 0."""
+    numba installed (see :func:`_numba_version`) and 0.59 or newer, and ``VITRAIL_NUMBA``
+    not 0."""
     if os.environ.get("VITRAIL_NUMBA", "1") == "0":
         return False
     try:
-        if importlib.util.find_spec("numba") is None:
-            return False
-        version = importlib.metadata.version("numba")
-    except (ImportError, ValueError, importlib.metadata.PackageNotFoundError):
-        return False  # no numba, or one without metadata (not as pip installs it)
+        version = _numba_version()
+    except (ImportError, ValueError):
+        return False
+    if version is None:
+        return False
     try:
         return tuple(int(v) for v in version.split(".")[:2]) >= (0, 59)
     except ValueError:  # a version such as "0.60.0rc1" still parses; anything else: no

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -453,6 +452,8 @@ def write_atomic(path: str | os.PathLike, data: bytes) -> None:
         Naming ``path``, never the hidden temporary file (which is removed): the user
         asked for ``path`` and knows nothing of the other.
     """
+    import tempfile  # here: a still's import does not need it (some 10-20 ms)
+
     path = Path(path)
     try:
         fd, tmp = tempfile.mkstemp(

@@ -16,7 +16,6 @@ Both are drawn from the analytic diagram (section 5.1) in input pixel coordinate
 from __future__ import annotations
 
 import os
-from xml.sax.saxutils import escape
 
 import numpy as np
 
@@ -55,6 +54,8 @@ def _hex(color: np.ndarray) -> str:
 
 
 def _open_svg(width: float, height: float, view_w: float, view_h: float, title: str) -> list:
+    from xml.sax.saxutils import escape  # here: it imports urllib and tempfile (some 10 ms)
+
     return [
         _HEADER,
         f'<svg xmlns="{_SVG_NS}" version="1.1" width="{_num(width)}" height="{_num(height)}" '

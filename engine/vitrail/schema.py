@@ -15,7 +15,6 @@ Windows) imports it as it is: ``import vitrail.schema`` or ``vitrail.SCHEMA``.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import functools
 import json
 import math
@@ -570,6 +569,8 @@ def _replace(self: Any, **changes: Any) -> Any:
 def _check_names(values: Mapping[str, Any]) -> None:
     unknown = sorted(set(values) - set(_BY_NAME))
     if unknown:
+        import difflib  # only for a wrong name
+
         close = difflib.get_close_matches(unknown[0], list(_BY_NAME), n=1)
         hint = f"did you mean {close[0]}? " if close else ""
         raise ParamError(

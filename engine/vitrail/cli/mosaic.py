@@ -17,7 +17,6 @@ import os
 import string
 import sys
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 
 from .. import Cancelled, ImageError, Pattern, _mosaic
@@ -476,6 +475,8 @@ def _write_svg(path: Path, pattern: Pattern, params: Params, *, cutting: bool) -
 
 
 def run_demo(args: argparse.Namespace) -> int:
+    from importlib import resources  # the demo's only: it imports tempfile and more
+
     sample = resources.files("vitrail") / "data" / "chelsea.png"
     out = Path(args.output)
     _check_output(out, [], RASTER_SUFFIXES)
